@@ -1,0 +1,1 @@
+"""Sub-commands of `realm-sim`; each module here is one command (see `realm_sim.cli`)."""

@@ -1,0 +1,52 @@
+"""Names and paths shared by every stage: ARKit blendshapes, robot channels, model files."""
+
+from pathlib import Path
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+ROOT_DIR = PACKAGE_DIR.parent
+MODELS_DIR = ROOT_DIR / "models"
+ASSETS_DIR = ROOT_DIR / "assets"
+
+ROBOT_XML = MODELS_DIR / "ameca_head.xml"
+SCENE_XML = MODELS_DIR / "scene.xml"
+CHANNEL_SPEC = MODELS_DIR / "ameca_channels.yaml"
+RETARGET_RULES = MODELS_DIR / "ameca_retarget.yaml"
+
+# The 52 ARKit blendshapes in ARKit / Live Link Face export order.
+ARKIT_BLENDSHAPES = (
+    "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
+    "eyeSquintLeft", "eyeWideLeft",
+    "eyeBlinkRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight", "eyeLookUpRight",
+    "eyeSquintRight", "eyeWideRight",
+    "jawForward", "jawRight", "jawLeft", "jawOpen",
+    "mouthClose", "mouthFunnel", "mouthPucker", "mouthRight", "mouthLeft",
+    "mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthFrownRight",
+    "mouthDimpleLeft", "mouthDimpleRight", "mouthStretchLeft", "mouthStretchRight",
+    "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper",
+    "mouthPressLeft", "mouthPressRight", "mouthLowerDownLeft", "mouthLowerDownRight",
+    "mouthUpperUpLeft", "mouthUpperUpRight",
+    "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight",
+    "cheekPuff", "cheekSquintLeft", "cheekSquintRight",
+    "noseSneerLeft", "noseSneerRight", "tongueOut",
+)
+assert len(ARKIT_BLENDSHAPES) == 52
+
+# Head rotation of the robot face-motion preset, radians, camera frame of the paper's appendix.
+HEAD_AXES = ("pitch", "yaw", "roll")
+
+# The 21 control channels of the paper's actuator table (tab:ctrl_range), in this order.
+CHANNELS = (
+    "jaw_pitch", "jaw_yaw",
+    "brow_inner_left", "brow_inner_right", "brow_outer_left", "brow_outer_right",
+    "eyelid_upper_left", "eyelid_upper_right", "eyelid_lower_left", "eyelid_lower_right",
+    "gaze_pitch", "gaze_yaw",
+    "head_pitch", "head_yaw", "head_roll",
+    "lip_corner_raise_left", "lip_corner_raise_right",
+    "lip_top_raise_left", "lip_top_raise_right", "lip_top_raise_mid",
+    "nose_wrinkle",
+)
+assert len(CHANNELS) == 21
+
+DEFAULT_FPS = 30.0
+DEFAULT_SERVO_HZ = 300.0
+DEFAULT_PHYSICS_HZ = 600.0
