@@ -1,0 +1,216 @@
+"""Evaluation: pair predictions with ground truth, compute the paper's metrics, blinks and gate analyses, print tables."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from realm_sim import detectors, metrics
+from realm_sim.atomic import atomic_path
+from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion, load_motion_npz
+
+# The paper's table columns: (metric key, block, header).
+TABLE_COLUMNS = [(m, b, f"{h} {'exp' if b == 'expression' else 'pose'}")
+                 for m, h in (("l1", "L1"), ("fd", "FD"), ("fid_fm", "FIDfm"), ("fid_delta_fm", "FIDΔfm"),
+                              ("rpcc", "rPCC"), ("var", "var"))
+                 for b in metrics.BLOCKS]
+SCALE_NOTE = "L1, FIDΔfm and pose FD are ×100 (JSON holds raw values); var → GT (GT's value in the row 'ground truth')."
+MAX_LISTED = 8  # mismatches named in one error message
+
+
+@dataclass
+class PairedSet:
+    """Prediction, ground truth and (optionally) speaker motion for the same clips, in the same order."""
+
+    names: list[str]
+    pred: list[FaceMotion]
+    gt: list[FaceMotion]
+    speaker: list[FaceMotion] | None = None
+
+
+def load_folder(folder: str | os.PathLike) -> dict[str, FaceMotion]:
+    """Every `*.npz` face-motion file in a folder, by file stem."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder")
+    files = sorted(folder.glob("*.npz"))
+    if not files:
+        raise InputError(f"{folder}: no .npz face-motion files")
+    return {f.stem: load_motion_npz(f) for f in files}
+
+
+def check_pairs(names: list[str], pred: dict[str, FaceMotion], gt: dict[str, FaceMotion], pred_dir: Path,
+                what: str = "prediction") -> None:
+    """Raise one InputError listing every missing file and every length or dimension mismatch."""
+    problems = [f"{pred_dir / (n + '.npz')}: missing" for n in names if n not in pred]
+    problems += [f"{pred_dir / (n + '.npz')}: no ground truth of that name" for n in sorted(set(pred) - set(names))]
+    for n in names:
+        if n not in pred:
+            continue
+        p, g = pred[n], gt[n]
+        if p.frames != g.frames:
+            problems.append(f"{pred_dir / (n + '.npz')}: {p.frames} frames, ground truth {g.frames}")
+        for block in metrics.BLOCKS:
+            dp, dg = getattr(p, block).shape[1], getattr(g, block).shape[1]
+            if dp != dg:
+                problems.append(f"{pred_dir / (n + '.npz')}: {block} has {dp} dimensions, ground truth {dg}")
+    if problems:
+        more = f" (and {len(problems) - MAX_LISTED} more)" if len(problems) > MAX_LISTED else ""
+        raise InputError(f"{what} does not match the ground truth: " + "; ".join(problems[:MAX_LISTED]) + more)
+
+
+def pair_folders(pred_dir: str | os.PathLike, gt_dir: str | os.PathLike,
+                 speaker_dir: str | os.PathLike | None = None) -> PairedSet:
+    """Folders of face-motion `.npz` matched by file name."""
+    gt = load_folder(gt_dir)
+    names = sorted(gt)
+    pred = load_folder(pred_dir)
+    check_pairs(names, pred, gt, Path(pred_dir))
+    speaker = None
+    if speaker_dir is not None:
+        spk = load_folder(speaker_dir)
+        check_pairs(names, spk, gt, Path(speaker_dir), what="speaker motion")
+        speaker = [spk[n] for n in names]
+    return PairedSet(names, [pred[n] for n in names], [gt[n] for n in names], speaker)
+
+
+def pair_dataset(root: str | os.PathLike, split: str, pred_dir: str | os.PathLike) -> PairedSet:
+    """A data set's split and a policy's batch output (`<pred>/<split>/<clip>.npz`, or `<pred>/<clip>.npz`)."""
+    from realm_sim.datasets import open_dataset
+
+    clips = open_dataset(root).clips(split)
+    pred_dir = Path(pred_dir)
+    if (pred_dir / split).is_dir():
+        pred_dir = pred_dir / split
+    gt = {c.clip_id: c.listener_motion for c in clips}
+    names = [c.clip_id for c in clips]
+    pred = load_folder(pred_dir)
+    check_pairs(names, pred, gt, pred_dir)
+    return PairedSet(names, [pred[n] for n in names], [gt[n] for n in names], [c.speaker_motion for c in clips])
+
+
+def evaluate(paired: PairedSet) -> dict:
+    """The report: per-block metrics, blink statistics (robot preset) and gate analysis (when gates exist)."""
+    report = {"clips": len(paired.names), "frames": int(sum(m.frames for m in paired.gt)),
+              "fps": paired.gt[0].fps,
+              "metrics": metrics.motion_metrics(paired.pred, paired.gt, paired.speaker),
+              "table_scale": {f"{m}.{b}": s for (m, b), s in metrics.TABLE_SCALE.items()}}
+    report["blinks"] = blink_report(paired) if all(m.is_robot_preset for m in paired.gt) else None
+    report["gate"] = gate_report(paired) if all(m.gate is not None for m in paired.pred) else None
+    return _json_safe(report)
+
+
+def blink_report(paired: PairedSet) -> dict:
+    """Blink count, rate and mean duration of prediction and ground truth from 1 − eyeBlink, with their errors."""
+    out = {label: detectors.blink_statistics(
+        [detectors.eye_openness_from_blendshapes(m.expression) for m in motions], fps=motions[0].fps)
+        for label, motions in (("pred", paired.pred), ("gt", paired.gt))}
+    out.update(blink_errors(out["pred"], out["gt"]))
+    return out
+
+
+def blink_errors(pred: dict, gt: dict) -> dict:
+    """|BPM_P − BPM_G| and |mean duration_P − mean duration_G| (ms; None when either has no blinks)."""
+    return {"rate_error_bpm": abs(pred["rate_bpm"] - gt["rate_bpm"]),
+            "duration_error_ms": _abs_diff(pred["duration_ms"], gt["duration_ms"])}
+
+
+def gate_report(paired: PairedSet, n_shifts: int = 200, seed: int = 0) -> dict:
+    """Per block of the ground-truth listener: gate-peak alignment to onsets (with chance baseline), decile velocity."""
+    gates = [m.gate for m in paired.pred]
+    out = {}
+    for block in metrics.BLOCKS:
+        motion = [getattr(m, block) for m in paired.gt]
+        out[block] = {"onset_alignment": detectors.onset_alignment(motion, gates, n_shifts=n_shifts, seed=seed),
+                      "decile_velocity": detectors.decile_velocity(motion, gates)}
+    return out
+
+
+def _abs_diff(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) else abs(a - b)
+
+
+def _json_safe(x):
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _json_safe(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, float, np.integer, np.floating)):
+        return metrics.json_number(x)
+    return x
+
+
+def write_json(report: dict, path: str | os.PathLike) -> None:
+    """Write a report atomically."""
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(_json_safe(report), indent=2, allow_nan=False) + "\n")
+
+
+def cell(value: float | None, metric: str, block: str, std: float | None = None) -> str:
+    """One table cell in the paper's scaling (see SCALE_NOTE)."""
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    scale = metrics.TABLE_SCALE.get((metric, block), 1.0)
+    digits = 4 if metric in ("rpcc", "var", "fid_fm") and scale == 1.0 else 3
+    text = f"{value * scale:.{digits}f}"
+    if std is not None and math.isfinite(std):
+        text += f" ± {std * scale:.{digits}f}"
+    return text
+
+
+def table_rows(block_metrics: dict, std: dict | None = None, gt_var: bool = False) -> list[str]:
+    """The 12 cells of the paper's row for one method (or the ground truth's var when gt_var)."""
+    cells = []
+    for m, b, _ in TABLE_COLUMNS:
+        if gt_var:
+            cells.append(cell(block_metrics[b]["var_gt"], "var", b) if m == "var" else "–")
+        else:
+            cells.append(cell(block_metrics[b].get(m), m, b, None if std is None else std[b].get(m)))
+    return cells
+
+
+def markdown_table(rows: list[tuple[list[str], list[str]]], lead_headers: list[str]) -> str:
+    """A markdown table: each row is (leading cells, metric cells)."""
+    headers = lead_headers + [h for _, _, h in TABLE_COLUMNS]
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(lead + cells) + " |" for lead, cells in rows]
+    return "\n".join(lines)
+
+
+def format_report(report: dict, label: str = "prediction") -> str:
+    """The report as a printed table plus blink and gate lines."""
+    m = report["metrics"]
+    text = [markdown_table([([label], table_rows(m)), (["ground truth"], table_rows(m, gt_var=True))], ["method"]),
+            SCALE_NOTE, f"clips: {report['clips']}, frames: {report['frames']}"]
+    if "rpcc" not in m["expression"]:
+        text.append("rPCC and paired FD need the speaker's motion (--speaker).")
+    for block in metrics.BLOCKS:
+        for key in ("fid_fm_skipped", "fid_delta_fm_skipped"):
+            if m[block][key]:
+                text.append(f"{block} {key.replace('_skipped', '')}: {m[block][key]} sequences too short, skipped")
+    b = report.get("blinks")
+    if b:
+        text.append(f"blinks: rate {_fmt(b['pred']['rate_bpm'])} BPM (GT {_fmt(b['gt']['rate_bpm'])}), "
+                    f"mean duration {_fmt(b['pred']['duration_ms'])} ms (GT {_fmt(b['gt']['duration_ms'])}); "
+                    f"Δrate {_fmt(b['rate_error_bpm'])} BPM, Δduration {_fmt(b['duration_error_ms'])} ms")
+    for block, g in (report.get("gate") or {}).items():
+        a, d = g["onset_alignment"], g["decile_velocity"]
+        text.append(f"gate vs GT {block} onsets: {a['onsets']} onsets, median offset {_fmt(a['median_offset_frames'])} "
+                    f"frames, mean {_fmt(a['mean_offset_frames'])}, mean |offset| {_fmt(a['mean_abs_offset_frames'])} "
+                    f"(chance {_fmt(a['chance_mean_abs_offset_frames'])}, p {_fmt(a['p_chance'])}); "
+                    f"top−bottom decile velocity {_fmt(d['mean_difference'], 5)} (paired t p {_fmt(d['p_ttest'], 4)})")
+    return "\n".join(text)
+
+
+def _fmt(x: float | None, digits: int = 2) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
