@@ -1,0 +1,268 @@
+"""The blinded user-study kit: side-by-side clip videos under neutral labels, a ratings sheet, the analysis.
+
+Protocol (REALM appendix "Subjective User Study Details"): each rater watches side-by-side videos of
+the robot face driven by several methods, in a random order under neutral labels (A, B, C, ...), and
+rates every panel on four 1-5 criteria. `make_study` writes the rater folder (videos, an empty
+ratings sheet, instructions) and, apart from it, the answer key; `analyze` unblinds a filled-in sheet
+with the key and reports mean opinion scores per method and criterion, with a Wilcoxon signed-rank
+test of the best method on each criterion against every other method, paired by (rater, clip).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import string
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from realm_sim.atomic import atomic_path
+from realm_sim.errors import InputError
+
+CRITERIA = ("naturalness", "synchrony", "appropriateness", "preference")
+SHEET_COLUMNS = ("rater", "clip", "panel") + CRITERIA
+SCORE_MIN, SCORE_MAX = 1, 5
+KEY_FORMAT = "realm-sim study key v1"
+VIDEOS_DIR = "videos"
+SHEET_FILE = "ratings.csv"
+INSTRUCTIONS_FILE = "instructions.md"
+
+# Criterion definitions given to raters (the paper's appendix, in our words).
+CRITERION_TEXT = {
+    "naturalness": "How lifelike the robot's movement is: no robotic stiffness, mechanical jitter or "
+                   "frozen, over-smoothed motion.",
+    "synchrony": "How well the listener's reactions line up in time with the speaker's voice "
+                 "(pauses, emphasis, laughter).",
+    "appropriateness": "Whether the reactions (smiles, nods, blinks) fit what is being said, rather "
+                       "than looking random.",
+    "preference": "Overall, how much you would like to talk face to face with this robot.",
+}
+
+
+def panel_labels(n: int) -> list[str]:
+    """Neutral panel labels: A, B, ..., Z, AA, AB, ..."""
+    letters = string.ascii_uppercase
+    labels = []
+    for i in range(n):
+        label, k = "", i
+        while True:
+            label = letters[k % 26] + label
+            k = k // 26 - 1
+            if k < 0:
+                break
+        labels.append(label)
+    return labels
+
+
+def assign_panels(methods: list[str], clip_ids: list[str], rng: np.random.Generator) -> dict[str, dict[str, str]]:
+    """Per clip, an independent random order of the methods: clip -> {panel label: method}."""
+    labels = panel_labels(len(methods))
+    return {clip: dict(zip(labels, (methods[i] for i in rng.permutation(len(methods))))) for clip in clip_ids}
+
+
+def write_sheet(path: str | os.PathLike, key_clips: dict) -> None:
+    """The empty ratings sheet: one row per clip and panel, rater and scores left blank."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(SHEET_COLUMNS)
+            for clip, entry in key_clips.items():
+                for panel in entry["panels"]:
+                    writer.writerow(["", clip, panel] + [""] * len(CRITERIA))
+
+
+def write_instructions(path: str | os.PathLike, key_clips: dict) -> None:
+    """Instructions for raters: what to watch, how to fill the sheet, what each criterion means."""
+    n_panels = len(next(iter(key_clips.values()))["panels"])
+    lines = [
+        "# Listener-robot study: instructions for raters",
+        "",
+        f"Each video in `{VIDEOS_DIR}/` shows {n_panels} robot faces side by side, labelled "
+        f"{', '.join(panel_labels(n_panels))}, listening to the same speaker (turn the sound on).",
+        "The labels say nothing about how each face was driven, and the order changes from video to video.",
+        "",
+        f"Fill in `{SHEET_FILE}`: put your rater id in the `rater` column of every row, and rate each "
+        f"panel of each clip on every criterion from {SCORE_MIN} (strongly disagree / poor) to "
+        f"{SCORE_MAX} (strongly agree / excellent), whole numbers only.",
+        "",
+    ]
+    lines += [f"- **{name}**: {CRITERION_TEXT[name]}" for name in CRITERIA]
+    lines += ["", "Clips: " + ", ".join(f"`{VIDEOS_DIR}/{c}.mp4`" for c in key_clips), ""]
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines))
+
+
+def write_key(path: str | os.PathLike, key: dict) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(key, indent=2) + "\n")
+
+
+def load_key(path: str | os.PathLike) -> dict:
+    """Read and check an answer key written by `study make`."""
+    path = Path(path)
+    try:
+        key = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{path}: answer key not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f"{path}: not a readable answer key ({err})") from None
+    if not isinstance(key, dict) or key.get("format") != KEY_FORMAT or not isinstance(key.get("clips"), dict):
+        raise InputError(f"{path}: not an answer key of `realm-sim study make` (format '{KEY_FORMAT}')")
+    for clip, entry in key["clips"].items():
+        panels = entry.get("panels") if isinstance(entry, dict) else None
+        if not isinstance(panels, dict) or not panels:
+            raise InputError(f"{path}: clip '{clip}' has no panels")
+    return key
+
+
+@dataclass(frozen=True)
+class Rating:
+    rater: str
+    clip: str
+    panel: str
+    method: str
+    scores: dict[str, int]  # criterion -> 1..5
+
+
+def read_ratings(paths: list[str | os.PathLike], key: dict) -> list[Rating]:
+    """Read one or more filled-in sheets and unblind them with `key`.
+
+    Every problem is an InputError naming the file, row (the CSV line number, header = 1) and column:
+    a missing column, an empty rater, an unknown clip or panel, a score that is not a whole number in
+    1-5, the same rater rating the same panel twice.
+    """
+    ratings, seen = [], {}
+    for path in map(Path, paths):
+        try:
+            with open(path, newline="", encoding="utf-8-sig") as f:
+                lines = f.read().splitlines()
+        except FileNotFoundError:
+            raise InputError(f"{path}: ratings sheet not found") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputError(f"{path}: cannot read ratings sheet ({err})") from None
+        reader = csv.DictReader(lines)
+        header = [h.strip() for h in (reader.fieldnames or [])]
+        missing = [c for c in SHEET_COLUMNS if c not in header]
+        if missing:
+            raise InputError(f"{path}: row 1: missing column '{missing[0]}' (expected {', '.join(SHEET_COLUMNS)})")
+        reader.fieldnames = header
+        for row in reader:
+            where = f"{path}: row {reader.line_num}"
+            values = {c: (row.get(c) or "").strip() for c in SHEET_COLUMNS}
+            if not any(values.values()):
+                continue  # a blank line
+            if not values["rater"]:
+                raise InputError(f"{where}, column 'rater': empty (every row needs the rater's id)")
+            clip = values["clip"]
+            if clip not in key["clips"]:
+                raise InputError(f"{where}, column 'clip': unknown clip '{clip}' (not in the answer key)")
+            panels = key["clips"][clip]["panels"]
+            if values["panel"] not in panels:
+                raise InputError(f"{where}, column 'panel': clip '{clip}' has no panel '{values['panel']}' "
+                                 f"(panels {', '.join(panels)})")
+            scores = {}
+            for criterion in CRITERIA:
+                raw = values[criterion]
+                try:
+                    score = int(raw)
+                except ValueError:
+                    raise InputError(f"{where}, column '{criterion}': '{raw}' is not a whole number "
+                                     f"{SCORE_MIN}-{SCORE_MAX}") from None
+                if not SCORE_MIN <= score <= SCORE_MAX:
+                    raise InputError(f"{where}, column '{criterion}': score {score} is outside "
+                                     f"{SCORE_MIN}-{SCORE_MAX}")
+                scores[criterion] = score
+            ident = (values["rater"], clip, values["panel"])
+            if ident in seen:
+                raise InputError(f"{where}, column 'panel': rater '{ident[0]}' already rated clip '{clip}' "
+                                 f"panel '{ident[2]}' ({seen[ident]})")
+            seen[ident] = where
+            ratings.append(Rating(values["rater"], clip, values["panel"], panels[values["panel"]], scores))
+    if not ratings:
+        raise InputError(f"{', '.join(map(str, paths))}: no ratings (every row is blank)")
+    return ratings
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Wilcoxon signed-rank test of `best` against `other` on one criterion, paired by (rater, clip)."""
+
+    criterion: str
+    best: str
+    other: str
+    pairs: int
+    mean_difference: float  # best minus other
+    statistic: float
+    p_value: float
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    methods: tuple[str, ...]
+    raters: int
+    ratings: int
+    mos: dict[str, dict[str, float]]  # method -> criterion -> mean opinion score
+    std: dict[str, dict[str, float]]
+    count: dict[str, int]  # method -> rated panels
+    comparisons: tuple[Comparison, ...]
+
+    def as_dict(self) -> dict:
+        return {"methods": list(self.methods), "raters": self.raters, "ratings": self.ratings,
+                "mos": self.mos, "std": self.std, "count": self.count,
+                "comparisons": [c.__dict__ for c in self.comparisons]}
+
+
+def analyze(ratings: list[Rating]) -> StudyResult:
+    """Mean opinion scores per method and criterion; the best method per criterion tested against each other."""
+    methods = tuple(sorted({r.method for r in ratings}))
+    by_method = {m: [r for r in ratings if r.method == m] for m in methods}
+    mos = {m: {c: float(np.mean([r.scores[c] for r in rs])) for c in CRITERIA} for m, rs in by_method.items()}
+    std = {m: {c: float(np.std([r.scores[c] for r in rs], ddof=1)) if len(rs) > 1 else 0.0 for c in CRITERIA}
+           for m, rs in by_method.items()}
+    # (rater, clip) -> method -> scores: a rater sees every method of a clip, so these pair up.
+    cells: dict[tuple[str, str], dict[str, dict[str, int]]] = {}
+    for r in ratings:
+        cells.setdefault((r.rater, r.clip), {})[r.method] = r.scores
+    comparisons = []
+    for criterion in CRITERIA:
+        best = max(methods, key=lambda m: (mos[m][criterion], m))
+        for other in methods:
+            if other == best:
+                continue
+            diff = np.array([cell[best][criterion] - cell[other][criterion]
+                             for cell in cells.values() if best in cell and other in cell], dtype=float)
+            if len(diff) == 0 or not np.any(diff):
+                statistic, p_value = 0.0, 1.0  # nothing to test: no pairs, or every pair tied
+            else:
+                test = stats.wilcoxon(diff, zero_method="wilcox", alternative="two-sided")
+                statistic, p_value = float(test.statistic), float(test.pvalue)
+            comparisons.append(Comparison(criterion, best, other, int(len(diff)),
+                                          float(diff.mean()) if len(diff) else 0.0, statistic, p_value))
+    return StudyResult(methods=methods, raters=len({r.rater for r in ratings}), ratings=len(ratings),
+                       mos=mos, std=std, count={m: len(rs) for m, rs in by_method.items()},
+                       comparisons=tuple(comparisons))
+
+
+def format_report(result: StudyResult) -> str:
+    """Plain-text tables: MOS (± std) per method and criterion, then the Wilcoxon tests."""
+    width = max(12, *(len(m) for m in result.methods)) + 2
+    lines = [f"{result.ratings} rated panels from {result.raters} rater(s); scores {SCORE_MIN}-{SCORE_MAX}, "
+             "higher is better; * marks the best mean per criterion", "",
+             "method".ljust(width) + "".join(c[:15].rjust(17) for c in CRITERIA) + "n".rjust(6)]
+    best = {c: max(result.methods, key=lambda m: (result.mos[m][c], m)) for c in CRITERIA}
+    for m in result.methods:
+        cells = "".join(f"{result.mos[m][c]:.2f} ± {result.std[m][c]:.2f}{'*' if best[c] == m else ' '}".rjust(17)
+                        for c in CRITERIA)
+        lines.append(m.ljust(width) + cells + str(result.count[m]).rjust(6))
+    lines += ["", "Wilcoxon signed-rank test (two-sided), best method vs each other, paired by (rater, clip):",
+              "criterion".ljust(17) + "best".ljust(width) + "other".ljust(width)
+              + "pairs".rjust(6) + "mean diff".rjust(11) + "W".rjust(9) + "p".rjust(11)]
+    for c in result.comparisons:
+        lines.append(c.criterion.ljust(17) + c.best.ljust(width) + c.other.ljust(width) + str(c.pairs).rjust(6)
+                     + f"{c.mean_difference:+.2f}".rjust(11) + f"{c.statistic:.1f}".rjust(9)
+                     + f"{c.p_value:.2e}".rjust(11))
+    return "\n".join(lines)
