@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import signal
 
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
@@ -192,7 +191,7 @@ def lag_s(command: np.ndarray, achieved: np.ndarray, rate_hz: float,
         return None
     max_lag = max(1, min(round(max_lag_s * rate_hz), (len(cmd_v) - 1) // 4))
     # The command's middle against every shift of the achieved: each lag sums over the same samples.
-    corr = signal.correlate(ach_v, cmd_v[max_lag:len(cmd_v) - max_lag], mode="valid")
+    corr = np.correlate(ach_v, cmd_v[max_lag:len(cmd_v) - max_lag], mode="valid")
     lags = np.arange(-max_lag, max_lag + 1)
     i = int(np.argmax(corr))
     if not corr[i] > 0:
