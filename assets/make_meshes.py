@@ -17,9 +17,9 @@ EYE_RADIUS_M = 0.0130
 
 # name: (radius of the outer surface / eye radius, thickness m, theta edge deg, theta far deg, psi half deg)
 LIDS = {
-    "eyelid_upper": (1.30, 0.0012, 22.0, 190.0, 84.0),
-    "eyelid_lower": (1.24, 0.0010, -26.0, -190.0, 84.0),
-    "eyelid_upper_rim": (1.32, 0.0010, 22.0, 27.0, 84.0),
+    "eyelid_upper": (1.30, 0.0012, 22.0, 272.0, 89.0),
+    "eyelid_lower": (1.24, 0.0010, -26.0, -226.0, 89.0),
+    "eyelid_upper_rim": (1.32, 0.0010, 22.0, 27.0, 89.0),
 }
 
 
@@ -28,7 +28,7 @@ def _point(radius: float, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
 
 
 def shell(radius: float, thickness: float, theta0_deg: float, theta1_deg: float, psi_deg: float,
-          n_theta: int = 40, n_psi: int = 32) -> tuple[np.ndarray, np.ndarray]:
+          n_theta: int = 48, n_psi: int = 32) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (N x 3) and outward-wound triangles (M x 3) of a closed spherical shell patch."""
     theta = np.radians(np.linspace(theta0_deg, theta1_deg, n_theta))
     psi = np.radians(np.linspace(-psi_deg, psi_deg, n_psi))
@@ -92,7 +92,8 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
 
 def main() -> None:
     for name, (ratio, thickness, theta0, theta1, psi) in LIDS.items():
-        vertices, faces = shell(EYE_RADIUS_M * ratio, thickness, theta0, theta1, psi)
+        n_theta = max(4, round(abs(theta1 - theta0) / 5))  # about 5 degrees per row
+        vertices, faces = shell(EYE_RADIUS_M * ratio, thickness, theta0, theta1, psi, n_theta=n_theta)
         write_obj(ASSETS / f"{name}.obj", vertices, faces)
         print(f"wrote {ASSETS / f'{name}.obj'}: {len(vertices)} vertices, {len(faces)} faces")
 

@@ -74,10 +74,10 @@ joint is at 0, so the home keyframe is all zeros. Gains: docs/twin.md.
   </default>
 
   <asset>
-    <material name="skin" rgba="0.74 0.74 0.76 1" specular="0.25" shininess="0.35"/>
+    <material name="skin" rgba="0.60 0.60 0.63 1" specular="0.2" shininess="0.3"/>
     <material name="shell" rgba="0.42 0.45 0.50 1" specular="0.6" shininess="0.7" reflectance="0"/>
     <material name="dark" rgba="0.08 0.07 0.08 1" specular="0.1"/>
-    <material name="lip" rgba="0.62 0.55 0.56 1" specular="0.3" shininess="0.4"/>
+    <material name="lip" rgba="0.55 0.45 0.47 1" specular="0.3" shininess="0.4"/>
     <material name="brow" rgba="0.30 0.30 0.32 1" specular="0.1"/>
     <material name="sclera" rgba="0.96 0.96 0.94 1" specular="0.6" shininess="0.9"/>
     <material name="iris" rgba="0.20 0.42 0.62 1" specular="0.6" shininess="0.9"/>

@@ -8,8 +8,8 @@ the image. -->
   <statistic center="0.05 0 1.53" extent="0.35"/>
 
   <visual>
-    <headlight ambient="0.32 0.32 0.34" diffuse="0.38 0.38 0.38" specular="0.08 0.08 0.08"/>
-    <quality shadowsize="0" offsamples="4"/>
+    <headlight ambient="0.25 0.25 0.27" diffuse="0.30 0.30 0.30" specular="0.05 0.05 0.05"/>
+    <quality shadowsize="0" offsamples="0" numquads="1"/>
     <global offwidth="1920" offheight="1080" azimuth="150" elevation="-10"/>
     <rgba haze="0.15 0.17 0.20 1"/>
   </visual>
@@ -18,7 +18,7 @@ the image. -->
     <texture type="skybox" builtin="gradient" rgb1="0.30 0.34 0.40" rgb2="0.05 0.06 0.08" width="256" height="256"/>
     <texture type="2d" name="floor" builtin="checker" mark="edge" rgb1="0.22 0.24 0.27" rgb2="0.17 0.19 0.22"
              markrgb="0.4 0.4 0.4" width="300" height="300"/>
-    <material name="floor" texture="floor" texuniform="true" texrepeat="4 4" reflectance="0.05"/>
+    <material name="floor" texture="floor" texuniform="true" texrepeat="4 4"/>
   </asset>
 
   <worldbody>
@@ -26,8 +26,8 @@ the image. -->
            diffuse="0.55 0.55 0.52" specular="0.25 0.25 0.25"/>
     <light name="fill" pos="0.6 -0.8 1.6" dir="-0.6 0.8 -0.1" directional="true" castshadow="false"
            diffuse="0.18 0.19 0.22" specular="0 0 0"/>
-    <geom name="floor" size="0 0 0.05" type="plane" material="floor" group="2" contype="0" conaffinity="0"/>
-    <camera name="front" pos="0.52 0 1.545" xyaxes="0 1 0 0 0 1" fovy="30"/>
+    <geom name="floor" size="1.5 1.5 0.05" type="plane" material="floor" group="2" contype="0" conaffinity="0"/>
+    <camera name="front" pos="0.52 0 1.55" xyaxes="0 1 0 0 0 1" fovy="27"/>
     <camera name="three_quarter" pos="0.4260 0.2983 1.56" xyaxes="-0.5736 0.8192 0 0 0 1" fovy="32"/>
     <camera name="side" pos="0 0.55 1.54" xyaxes="-1 0 0 0 0 1" fovy="34"/>
   </worldbody>

@@ -1,0 +1,218 @@
+"""Headless rendering of the twin: RGB and segmentation frames from a named camera, and MP4 video.
+
+MuJoCo picks its OpenGL backend from MUJOCO_GL when `mujoco` is first imported, and PyOpenGL fixes
+its platform on first import too, so the choice is made here, before `import mujoco` (realm_sim.twin
+imports this module first for that reason). A user's MUJOCO_GL is respected; otherwise EGL is used
+(a GPU when present, Mesa's software rasteriser otherwise), and OSMesa when no EGL display starts.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+
+
+def _egl_display_starts() -> bool:
+    """Whether an EGL device display initialises (the same route mujoco.egl takes), via ctypes."""
+    try:
+        egl = ctypes.CDLL("libEGL.so.1")
+    except OSError:
+        return False
+    egl.eglGetProcAddress.restype = ctypes.c_void_p
+    egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
+    query_ptr = egl.eglGetProcAddress(b"eglQueryDevicesEXT")
+    display_ptr = egl.eglGetProcAddress(b"eglGetPlatformDisplayEXT")
+    if not query_ptr or not display_ptr:
+        return False
+    query = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_void_p),
+                             ctypes.POINTER(ctypes.c_int))(query_ptr)
+    platform_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p,
+                                        ctypes.c_void_p)(display_ptr)
+    egl.eglInitialize.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    egl.eglTerminate.argtypes = [ctypes.c_void_p]
+    devices, count = (ctypes.c_void_p * 16)(), ctypes.c_int(0)
+    if not query(16, devices, ctypes.byref(count)):
+        return False
+    for device in devices[:count.value]:
+        display = platform_display(0x313F, device, None)  # EGL_PLATFORM_DEVICE_EXT
+        if display and egl.eglInitialize(display, None, None):
+            egl.eglTerminate(display)
+            return True
+    return False
+
+
+def _choose_gl_backend() -> None:
+    """Set MUJOCO_GL (unless the user did): EGL when a display starts, OSMesa otherwise."""
+    if "MUJOCO_GL" in os.environ or not sys.platform.startswith("linux"):
+        return
+    backend = "egl"
+    if not _egl_display_starts():
+        print("realm-sim: EGL could not start a display; falling back to OSMesa software rendering "
+              "(MUJOCO_GL=osmesa, needs libOSMesa)", file=sys.stderr)
+        backend = "osmesa"
+    os.environ["MUJOCO_GL"] = backend
+    if "mujoco" in sys.modules:
+        # mujoco was imported first and chose its context class without MUJOCO_GL: choose again,
+        # which works as long as PyOpenGL has not fixed its platform yet.
+        if "OpenGL" in sys.modules:
+            print(f"realm-sim: import realm_sim before mujoco (or set MUJOCO_GL={backend}) for "
+                  "headless rendering", file=sys.stderr)
+            return
+        import importlib
+
+        from mujoco.rendering.classic import gl_context
+        gl_context.GLContext = importlib.import_module(f"mujoco.{backend}").GLContext
+
+
+_choose_gl_backend()
+
+from pathlib import Path  # noqa: E402
+from typing import TYPE_CHECKING  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from realm_sim.atomic import atomic_path  # noqa: E402
+from realm_sim.errors import InputError  # noqa: E402
+
+if TYPE_CHECKING:
+    from realm_sim.twin import Twin
+
+EYES = ("left", "right")
+# Geoms that make up each eyeball (sclera, iris, pupil), by name suffix.
+_EYE_GEOMS = {side: (f"sclera_{side}", f"iris_{side}", f"pupil_{side}") for side in EYES}
+
+
+def gl_backend() -> str:
+    """The OpenGL backend MuJoCo renders with (the MUJOCO_GL value in effect)."""
+    return os.environ.get("MUJOCO_GL", "default")
+
+
+class FaceRenderer:
+    """Off-screen frames of a twin from one of the scene's cameras."""
+
+    def __init__(self, twin: "Twin", camera: str = "front", width: int = 640, height: int = 480):
+        self.twin = twin
+        model = twin.model
+        cameras = [model.camera(i).name for i in range(model.ncam)]
+        if camera not in cameras:
+            raise InputError(f"camera '{camera}' is not in the scene (cameras: {', '.join(cameras)})")
+        if not (16 <= width <= model.vis.global_.offwidth and 16 <= height <= model.vis.global_.offheight):
+            raise InputError(f"frame size {width}x{height}: must be within 16x16 .. "
+                             f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
+        self.camera, self.width, self.height = camera, width, height
+        try:
+            self._renderer = mujoco.Renderer(model, height, width)
+        except Exception as err:  # the GL backend's own error types differ (EGL, OSMesa, GLFW)
+            raise InputError(f"cannot start OpenGL rendering with MUJOCO_GL={gl_backend()} "
+                             f"({str(err).splitlines()[0] if str(err) else type(err).__name__})") from None
+        self._seg = False
+        # Lookup table geom id -> eye label (0 none, 1 left, 2 right) for segmentation counts.
+        self._eye_label = np.zeros(model.ngeom + 1, dtype=np.int8)
+        for label, side in enumerate(EYES, start=1):
+            for name in _EYE_GEOMS[side]:
+                geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+                if geom < 0:
+                    raise InputError(f"scene has no geom '{name}' (needed to count visible eyeball pixels)")
+                self._eye_label[geom] = label
+
+    def _set_segmentation(self, on: bool) -> None:
+        if on != self._seg:
+            (self._renderer.enable_segmentation_rendering if on
+             else self._renderer.disable_segmentation_rendering)()
+            self._seg = on
+
+    def render(self) -> np.ndarray:
+        """The current pose as an H x W x 3 uint8 RGB image."""
+        self._set_segmentation(False)
+        self._renderer.update_scene(self.twin.data, camera=self.camera)
+        return self._renderer.render()
+
+    def segmentation(self) -> np.ndarray:
+        """H x W x 2 int32: per pixel the object id and object type (-1 for background)."""
+        self._set_segmentation(True)
+        self._renderer.update_scene(self.twin.data, camera=self.camera)
+        return self._renderer.render()
+
+    def visible_eye_pixels(self) -> dict[str, int]:
+        """Per eye ("left", "right": the robot's), the count of visible sclera/iris/pupil pixels."""
+        seg = self.segmentation()
+        geom = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
+        counts = np.bincount(self._eye_label[geom].ravel(), minlength=3)
+        return {side: int(counts[label]) for label, side in enumerate(EYES, start=1)}
+
+    def close(self) -> None:
+        self._renderer.close()
+
+    def __enter__(self) -> "FaceRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class VideoWriter:
+    """H.264 (yuv420p) MP4 through imageio-ffmpeg's bundled ffmpeg, with an optional WAV track.
+
+    Written to a temporary file beside `path` and renamed on `close()`; an exception inside a
+    `with` block leaves no file behind.
+    """
+
+    def __init__(self, path: str | os.PathLike, fps: float, width: int, height: int,
+                 audio: str | os.PathLike | None = None, quality: float = 7.0):
+        import imageio_ffmpeg
+
+        self.path = Path(path)
+        if self.path.suffix.lower() != ".mp4":
+            raise InputError(f"{self.path}: video output must end in .mp4")
+        if audio is not None and not Path(audio).is_file():
+            raise InputError(f"{audio}: audio file not found")
+        if width % 2 or height % 2:
+            raise InputError(f"frame size {width}x{height}: H.264 yuv420p needs even width and height")
+        self.size = (width, height)
+        self._atomic = atomic_path(self.path)
+        tmp = self._atomic.__enter__()
+        self._writer = imageio_ffmpeg.write_frames(
+            str(tmp), self.size, fps=fps, codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+            quality=quality, macro_block_size=2, ffmpeg_log_level="error",
+            audio_path=None if audio is None else str(audio), audio_codec="aac",
+            output_params=["-movflags", "+faststart", "-shortest"] if audio is not None
+            else ["-movflags", "+faststart"])
+        self._writer.send(None)
+        self.frames = 0
+
+    def write(self, frame: np.ndarray) -> None:
+        """Append one H x W x 3 uint8 RGB frame."""
+        if frame.shape != (self.size[1], self.size[0], 3) or frame.dtype != np.uint8:
+            raise InputError(f"{self.path}: frame {self.frames} has shape {frame.shape} {frame.dtype}, "
+                             f"expected ({self.size[1]}, {self.size[0]}, 3) uint8")
+        self._writer.send(np.ascontiguousarray(frame))
+        self.frames += 1
+
+    def close(self, ok: bool = True) -> None:
+        """Finish the file and move it into place (or discard it when `ok` is False)."""
+        if self._writer is None:
+            return
+        self._writer.close()
+        self._writer = None
+        if ok:
+            self._atomic.__exit__(None, None, None)
+        else:
+            self._atomic.__exit__(RuntimeError, RuntimeError("discarded"), None)
+
+    def __enter__(self) -> "VideoWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(ok=exc_type is None)
+
+
+def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
+    """Write an RGB uint8 image as PNG, atomically."""
+    import cv2
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+            raise InputError(f"{path}: cannot write PNG")
