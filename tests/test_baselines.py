@@ -1,0 +1,106 @@
+"""Our four baselines: fitting, generation contract (T frames, seed frame first), save/load, determinism."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from policies import baselines
+from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion
+
+FPS = 30.0
+LAG = 5
+
+
+@dataclass
+class FakeClip:
+    """The attributes of realm_sim.datasets.Clip that the baselines read."""
+
+    clip_id: str
+    speaker_features: np.ndarray
+    speaker_motion: FaceMotion
+    listener_motion: FaceMotion
+    fps: float = FPS
+
+
+def make_clip(i, frames=160, seed=0):
+    rng = np.random.default_rng(seed + i)
+    audio = np.cumsum(rng.normal(size=(frames, 81)), axis=0) * 0.1
+    speaker = np.clip(0.5 + 0.1 * np.cumsum(rng.normal(size=(frames, 55)), axis=0) * 0.2, 0, 1)
+    listener = np.concatenate([np.repeat(speaker[:1], LAG, axis=0), speaker[:-LAG]])  # speaker delayed by LAG
+    return FakeClip(f"c{i}", audio, FaceMotion(speaker[:, :52], speaker[:, 52:], FPS),
+                    FaceMotion(listener[:, :52], listener[:, 52:], FPS))
+
+
+@pytest.fixture(scope="module")
+def clips():
+    return [make_clip(i) for i in range(6)]
+
+
+@pytest.mark.parametrize("kind", list(baselines.BASELINES))
+def test_contract_and_save_load(kind, clips, tmp_path):
+    config = {"epochs": 2, "window_frames": 64} if kind == "sequence_regressor" else {}
+    policy = baselines.make_baseline(kind, **config).fit(clips[:4], seed=0)
+    assert "(ours)" in policy.label
+    test = clips[4]
+    out = policy.generate(test, seed=0)
+    assert out.expression.shape == (160, 52) and out.pose.shape == (160, 3) and out.fps == FPS
+    assert np.all(np.isfinite(out.expression)) and np.all(np.isfinite(out.pose))
+    np.testing.assert_array_equal(out.expression[0], test.listener_motion.expression[0])
+    policy.save(tmp_path / "p.npz")
+    again = baselines.Baseline.load(tmp_path / "p.npz")
+    np.testing.assert_allclose(again.generate(test, seed=0).expression, out.expression, atol=1e-6)
+    # deterministic: same seed, same output
+    np.testing.assert_array_equal(policy.generate(test, seed=0).pose, out.pose)
+
+
+def test_mean_listener_is_training_mean(clips):
+    policy = baselines.MeanListener().fit(clips[:4])
+    expected = np.concatenate([c.listener_motion.expression for c in clips[:4]]).mean(axis=0)
+    np.testing.assert_allclose(policy.generate(clips[5]).expression[1:], np.tile(expected, (159, 1)))
+
+
+def test_speaker_mirror_fits_the_true_lag(clips):
+    policy = baselines.SpeakerMirror().fit(clips[:4])
+    assert int(policy.state["delay_frames"]) == LAG
+    out = policy.generate(clips[5])
+    np.testing.assert_allclose(out.expression, clips[5].listener_motion.expression)
+
+
+def test_nearest_neighbour_retrieves_the_matching_training_segment(clips):
+    policy = baselines.NearestNeighbour(segment_frames=32, stride_frames=32).fit(clips[:4])
+    out = policy.generate(clips[2])  # a training clip: every segment's audio is in the index
+    np.testing.assert_allclose(out.expression[1:], clips[2].listener_motion.expression[1:])
+
+
+def audio_driven_clip(i, frames=160):
+    """Listener = a smooth function of the current audio, so audio predicts it."""
+    rng = np.random.default_rng(100 + i)
+    audio = np.sin(np.cumsum(rng.normal(scale=0.3, size=(frames, 81)), axis=0))
+    listener = 0.5 + 0.3 * audio[:, np.arange(55) % 81]
+    return FakeClip(f"a{i}", audio, FaceMotion(listener[:, :52], listener[:, 52:], FPS),
+                    FaceMotion(listener[:, :52], listener[:, 52:], FPS))
+
+
+def test_sequence_regressor_learns_and_is_deterministic():
+    train = [audio_driven_clip(i) for i in range(4)]
+    config = dict(epochs=20, window_frames=48, stride_frames=8, batch_size=8, hidden=32, layers=1, lr=3e-3)
+    policy = baselines.SequenceRegressor(**config).fit(train, seed=1)
+    losses = policy.state["train_loss"]
+    assert losses[-1] < 0.8 * losses[0]
+    other = baselines.SequenceRegressor(**config).fit(train, seed=1)
+    test = audio_driven_clip(9)
+    np.testing.assert_array_equal(other.generate(test).expression, policy.generate(test).expression)
+
+
+def test_bad_input(tmp_path, clips):
+    with pytest.raises(InputError, match="no training clips"):
+        baselines.MeanListener().fit([])
+    with pytest.raises(InputError, match="unknown baseline"):
+        baselines.make_baseline("listenformer")
+    (tmp_path / "bad.npz").write_bytes(b"nope")
+    with pytest.raises(InputError, match="bad.npz"):
+        baselines.Baseline.load(tmp_path / "bad.npz")
+    with pytest.raises(InputError, match="not fitted"):
+        baselines.MeanListener().generate(clips[0])
