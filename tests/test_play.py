@@ -1,0 +1,171 @@
+"""`realm-sim play`: channel-space replay, face motion through grounding, bad input, outputs, Rerun."""
+
+import json
+
+import numpy as np
+import pytest
+
+from realm_sim import constants
+from realm_sim.cli import main
+from realm_sim.spec import load_spec
+
+SPEC = load_spec()
+RATE = SPEC.timing.servo_hz
+
+
+def _commands(ticks=300):
+    """A smooth in-range stream that starts at rest at home: head yaw and one eyelid move."""
+    t = np.arange(ticks) / RATE
+    u = np.tile(SPEC.vector("q0"), (ticks, 1))
+    u[:, SPEC.index("head_yaw")] = 0.2 * np.sin(np.pi * t / t[-1]) ** 4
+    u[:, SPEC.index("eyelid_upper_left")] = 1.0 - 0.5 * np.sin(np.pi * t / t[-1]) ** 4
+    return u
+
+
+def _save(path, commands=None, channels=None, rate_hz=RATE):
+    np.savez(path, channels=np.array(SPEC.names if channels is None else channels),
+             commands=_commands() if commands is None else commands, rate_hz=np.float64(rate_hz))
+    return path
+
+
+def _leftovers(folder):
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_channel_stream_is_replayed_as_given(tmp_path, capsys):
+    source = _save(tmp_path / "cmd.npz")
+    out = tmp_path / "run"
+    assert main(["play", str(source), "--out", str(out)]) == 0
+    assert _leftovers(out) == ["commands.npz", "summary.json", "tracking.csv"]
+    with np.load(out / "commands.npz") as data:
+        np.testing.assert_array_equal(data["commands"], _commands())
+        assert tuple(data["channels"]) == SPEC.names and float(data["rate_hz"]) == RATE
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 30 and summary["ticks"] == 300
+    assert summary["limit_violations"] == 0 and summary["rate_violations"] == 0
+    yaw = summary["channels"]["head_yaw"]
+    assert yaw["rate_limited_fraction"] == 0 and yaw["saturated_fraction"] == 0  # target = command
+    assert 0 < yaw["lag_ms"] < 100 and yaw["rmse"] < 0.02
+    header = (out / "tracking.csv").read_text().splitlines()[0].split(",")
+    assert len(header) == 1 + 4 * len(SPEC)
+    printed = capsys.readouterr().out
+    assert f"play: wrote {out}/" in printed and "violations: 0 range, 0 rate" in printed
+
+
+def _bad(tmp_path, kind):
+    path = tmp_path / f"{kind}.npz"
+    u = _commands()
+    if kind == "nan":
+        u[17, SPEC.index("gaze_pitch")] = np.nan
+        return _save(path, u), "tick 17, channel gaze_pitch: command is not finite"
+    if kind == "unknown":
+        names = list(SPEC.names)
+        names[4] = "ear_wiggle"
+        return _save(path, channels=names), "unknown channel 'ear_wiggle'"
+    if kind == "shape":
+        return _save(path, u[:, :-1]), r"'commands' must be ticks x 21"
+    if kind == "range":
+        j = SPEC.index("head_roll")
+        u[42, j] = SPEC["head_roll"].q_max + 2e-9 * SPEC["head_roll"].span
+        return _save(path, u), "tick 42, channel head_roll: command 0.3 is outside"
+    if kind == "rate":
+        return _save(path, rate_hz=250.0), "rate_hz = 250.0 Hz, but the spec's servo rate is 300"
+    if kind == "corrupt":
+        path.write_bytes(b"not a zip file")
+        return path, "not a readable .npz file"
+    raise AssertionError(kind)
+
+
+@pytest.mark.parametrize("kind", ["nan", "unknown", "shape", "range", "rate", "corrupt"])
+def test_bad_channel_file_exits_2_and_leaves_no_folder(tmp_path, capsys, kind):
+    source, message = _bad(tmp_path, kind)
+    out = tmp_path / "runs" / "bad"
+    assert main(["play", str(source), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(source) in err and message.split(" is outside")[0] in err
+    assert not out.exists()
+    assert _leftovers(out.parent) == []  # no temporary folder either
+
+
+def test_existing_output_is_not_overwritten_without_the_flag(tmp_path, capsys):
+    source = _save(tmp_path / "cmd.npz")
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep me")
+    assert main(["play", str(source), "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert _leftovers(out) == ["mine.txt"] and (out / "mine.txt").read_text() == "keep me"
+    assert main(["play", str(source), "--out", str(out), "--overwrite"]) == 0
+    assert _leftovers(out) == ["commands.npz", "summary.json", "tracking.csv"]
+
+
+def test_video_and_rerun_recording(tmp_path):
+    import imageio_ffmpeg
+    from rerun.chunk import RrdReader
+
+    source = _save(tmp_path / "cmd.npz")
+    out = tmp_path / "run"
+    assert main(["play", str(source), "--out", str(out), "--video", "--rerun", "--size", "96x72"]) == 0
+    assert _leftovers(out) == ["commands.npz", "recording.rrd", "summary.json", "tracking.csv", "video.mp4"]
+    frames, _ = imageio_ffmpeg.count_frames_and_secs(str(out / "video.mp4"))
+    assert frames == 30
+    assert (out / "recording.rrd").read_bytes()[:4] == b"RRF2"
+    store = RrdReader(out / "recording.rrd").store()
+    rows = {}
+    for line in str(store.summary()).splitlines():
+        entity, rest = line.split(" rows=", 1)
+        rows[entity] = rows.get(entity, 0) + int(rest.split()[0])
+    for name in SPEC.names:
+        for series in ("target", "command", "achieved"):
+            assert rows[f"/channels/{name}/{series}"] == 300
+    assert rows["/camera/front"] == 30
+    assert "timelines=['time']" in str(store.summary())  # one timeline, simulated seconds
+
+
+def _motion_npz(path, frames=60, fps=30.0):
+    """A blink of the left eye (raised cosine, 290 ms) and a small nod, after a neutral second."""
+    t = np.arange(frames) / fps
+    blend = np.zeros((frames, 52))
+    blink = np.abs(t - 1.5) < 0.145
+    blend[blink, constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")] = 0.5 + 0.5 * np.cos(np.pi * (t[blink] - 1.5) / 0.145)
+    head = np.zeros((frames, 3))
+    head[:, 0] = 0.1 * np.sin(np.pi * np.clip(t - 1.0, 0, 1)) ** 2
+    np.savez(path, blendshapes=blend, head=head, fps=np.float64(fps), names=np.array(constants.ARKIT_BLENDSHAPES))
+    return path
+
+
+def test_face_motion_goes_through_grounding(tmp_path, capsys):
+    source = _motion_npz(tmp_path / "motion.npz")
+    out = tmp_path / "run"
+    assert main(["play", str(source), "--out", str(out)]) == 0
+    assert _leftovers(out) == ["commands.npz", "motion.npz", "summary.json", "tracking.csv"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 60 and summary["ticks"] == 600
+    assert summary["limit_violations"] == 0 and summary["rate_violations"] == 0
+    lid = summary["channels"]["eyelid_upper_left"]
+    assert lid["lag_ms"] is not None and lid["rmse"] > 0
+    assert summary["channels"]["eyelid_upper_right"]["lag_ms"] is None
+    table = np.loadtxt(out / "tracking.csv", delimiter=",", skiprows=1)
+    header = (out / "tracking.csv").read_text().splitlines()[0].split(",")
+    lid_command = table[:, header.index("eyelid_upper_left.command")]
+    assert lid_command.min() < SPEC["eyelid_upper_left"].q0 - 1.0  # the blink closed the lid in the commands
+    with np.load(out / "commands.npz") as data:  # the run folder's stream replays through play
+        assert data["commands"].shape == (600, len(SPEC))
+    assert main(["play", str(out / "commands.npz"), "--out", str(tmp_path / "replay")]) == 0
+
+
+def test_live_link_csv_at_60_fps(tmp_path):
+    frames = 90
+    names = [n[0].upper() + n[1:] for n in constants.ARKIT_BLENDSHAPES]
+    lines = [",".join(["Timecode", "BlendShapeCount", *names, "HeadYaw", "HeadPitch", "HeadRoll"])]
+    for k in range(frames):
+        values = np.zeros(55)
+        values[constants.ARKIT_BLENDSHAPES.index("jawOpen")] = 0.4 * np.sin(np.pi * k / frames) ** 2
+        lines.append(",".join([f"00:00:{k // 60:02d}:{k % 60:02d}.000", "61", *(f"{v:.6f}" for v in values)]))
+    source = tmp_path / "take.csv"
+    source.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "run"
+    assert main(["play", str(source), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fps"] == 60.0 and summary["frames"] == 90 and summary["ticks"] == 450
+    assert summary["channels"]["jaw_pitch"]["lag_ms"] is not None
