@@ -1,0 +1,298 @@
+"""The end-to-end pipeline: speech -> listener motion -> grounding -> twin -> run folder and video.
+
+`run_demo` is what `realm-sim demo` runs: every input is checked before the long stages start, each
+stage shows a progress bar and is timed, and the run folder (DESIGN.md "Run folder") is written
+through `output_folder`, so an interrupted run leaves nothing under the final name. `render_panels`
+drives several face motions through one twin and writes them side by side as one labelled video
+(`realm-sim render`, the study kit).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from realm_sim import constants
+from realm_sim.atomic import atomic_path, output_folder
+from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion
+
+VIDEO_FILE = "video.mp4"
+AUDIO_FILE = "speaker.wav"
+RECORDING_FILE = "recording.rrd"
+TIMINGS_FILE = "timings.json"
+EXAMPLE_SPEECH = constants.ASSETS_DIR / "example_speech.wav"
+FACE_SIZE = (640, 480)  # demo face panel, pixels (W, H)
+STRIP_HEIGHT = 240  # demo strip under the face, pixels
+PANEL_SIZE = (320, 320)  # one panel of a side-by-side render
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'WxH' -> (W, H) in pixels; both even (H.264 yuv420p) and at least 16."""
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size: '{text}' is not WxH (e.g. 320x320)") from None
+    if w < 16 or h < 16 or w % 2 or h % 2:
+        raise InputError(f"--size: {w}x{h}: width and height must be even and at least 16")
+    return w, h
+
+
+@dataclass
+class Stages:
+    """Wall time per stage, in seconds, in the order run."""
+
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @contextmanager
+    def time(self, name: str):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+
+    @property
+    def total_s(self) -> float:
+        return float(sum(self.seconds.values()))
+
+
+def check_writable(path: Path, overwrite: bool, what: str = "output") -> None:
+    """Fail now, before any long work, if `path` cannot be written (exists without --overwrite, or
+    its parent folder cannot be created or written)."""
+    if path.exists() and not overwrite and (not path.is_dir() or any(path.iterdir())):
+        raise InputError(f"{path}: {what} exists (pass --overwrite to replace it)")
+    parent = path.resolve().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{path}: cannot write the {what} here ({parent} is not a writable folder)")
+
+
+def load_policy_for_robot(checkpoint: str | os.PathLike | None):
+    """The policy of `checkpoint` (default: REALM's robot checkpoint in assets/), checked to output the
+    robot preset from log-mel features."""
+    from policies import load_policy
+    from policies.realm.inference import DEFAULT_CHECKPOINT
+    from realm_sim.audio import FEATURE_DIM
+
+    path = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint not found" + (
+            "" if checkpoint is not None else " (the default REALM checkpoint; pass --checkpoint)"))
+    policy = load_policy(path)
+    if hasattr(policy, "check_preset"):
+        policy.check_preset("robot", len(constants.ARKIT_BLENDSHAPES), len(constants.HEAD_AXES), FEATURE_DIM)
+    elif getattr(policy, "preset", "robot") != "robot":
+        raise InputError(f"{path}: policy is for preset {policy.preset}; the twin needs the robot preset")
+    return policy
+
+
+def key_traces(spec, command: np.ndarray, rate_hz: float, names=None):
+    """Strip traces of the key channels: commanded stream at the servo rate, drawn over [q_min, q_max]."""
+    from realm_sim.strip import KEY_CHANNELS, Trace
+
+    time_s = np.arange(command.shape[0]) / rate_hz
+    traces = []
+    for name in names or KEY_CHANNELS:
+        if name in spec.names:
+            channel = spec[name]
+            traces.append(Trace(name, time_s, command[:, spec.index(name)], channel.q_min, channel.q_max))
+    return traces
+
+
+@dataclass
+class DemoResult:
+    out: Path
+    frames: int
+    duration_s: float
+    summary: dict
+    stages: Stages
+    files: dict[str, Path]
+
+
+def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "runs/demo", *,
+             checkpoint: str | os.PathLike | None = None, seed: int = 0, spec_path=None, rules_path=None,
+             video: bool = True, rerun: bool = False, overwrite: bool = False, size: tuple[int, int] = FACE_SIZE,
+             strip_height: int = STRIP_HEIGHT, camera: str = "front", progress: bool = True) -> DemoResult:
+    """Speech (WAV; default: the bundled example) to a run folder with motion, commands, tracking,
+    summary, the speaker's audio and (by default) a video with the strip under the face."""
+    from realm_sim.render import FaceRenderer, VideoWriter  # first: it picks the GL backend before mujoco loads
+
+    from realm_sim.audio import audio_features, load_wav, save_wav
+    from realm_sim.grounding import ground
+    from realm_sim.retarget import load_rules
+    from realm_sim.runlog import write_run
+    from realm_sim.sim import simulate
+    from realm_sim.spec import load_spec
+    from realm_sim.twin import Twin
+
+    stages = Stages()
+    out = Path(out)
+    audio_path = Path(audio) if audio is not None else EXAMPLE_SPEECH
+    # Every input first: a bad file fails here, in a second, not after minutes of work.
+    with stages.time("load"):
+        check_writable(out, overwrite, "output folder")
+        samples, sample_rate = load_wav(audio_path)
+        spec = load_spec(spec_path) if spec_path is not None else load_spec()
+        rules = load_rules(rules_path, channels=spec.names) if rules_path is not None else None
+        policy = load_policy_for_robot(checkpoint)
+        twin = Twin(spec)
+        fps = spec.timing.fps
+        if abs(getattr(policy, "fps", fps) - fps) > 1e-6:
+            raise InputError(f"checkpoint runs at {policy.fps} fps but {spec.path or 'the spec'} has fps {fps}")
+        renderer = FaceRenderer(twin, camera, *size) if video else None
+
+    with output_folder(out, overwrite=overwrite) as tmp:
+        with stages.time("features"):
+            features = audio_features(samples, sample_rate, fps)
+        with stages.time("generate"):
+            motion = _generate(policy, features, fps, seed, progress)
+        with stages.time("ground"):
+            grounded = ground(motion, spec, rules)
+        files = {}
+        writer, strip, recording = None, None, None
+        if video:
+            from realm_sim.strip import Strip
+
+            strip = Strip(size[0], strip_height, motion.frames / fps, audio=samples, sample_rate_hz=sample_rate,
+                          gate=motion.gate, fps=fps, traces=key_traces(spec, grounded.command, grounded.rate_hz))
+            save_wav(tmp / AUDIO_FILE, samples, sample_rate)
+            writer = VideoWriter(tmp / VIDEO_FILE, fps, size[0], size[1] + strip_height, audio=tmp / AUDIO_FILE)
+        if rerun:
+            from realm_sim.recording import RunRecording
+
+            recording = RunRecording(tmp / RECORDING_FILE)
+        key_index = [spec.index(t.label) for t in strip.traces] if strip is not None else []
+
+        def on_frame(k: int) -> None:
+            t_s = k / fps
+            face = renderer.render()
+            strip.add_achieved(t_s, twin.achieved()[key_index])
+            writer.write(np.concatenate([face, strip.frame(t_s)], axis=0))
+            if recording is not None:
+                recording.log_frame(t_s, face, camera)
+
+        try:
+            with stages.time("simulate + render" if video else "simulate"):
+                result = simulate(twin, grounded.command, on_frame=on_frame if video else None,
+                                  ticks_per_frame=grounded.ticks_per_frame, progress=progress)
+            if writer is not None:
+                with stages.time("encode"):
+                    writer.close()
+                files["video"] = out / VIDEO_FILE
+                files["audio"] = out / AUDIO_FILE
+        finally:
+            if writer is not None:
+                writer.close(ok=False)  # a no-op once closed; otherwise discards the partial video
+            if renderer is not None:
+                renderer.close()
+        with stages.time("write run folder"):
+            summary = write_run(tmp, result, spec, fps=fps, force_limit=twin.force_limit(),
+                                target=grounded.target, saturated=grounded.saturated, motion=motion,
+                                source=str(audio_path))
+            if recording is not None:
+                recording.log_channels(result.time_s, spec.names, grounded.target, result.command, result.achieved)
+                recording.close()
+                files["recording"] = out / RECORDING_FILE
+            with atomic_path(tmp / TIMINGS_FILE) as t:
+                t.write_text(json.dumps({"audio": str(audio_path), "seed": seed,
+                                         "checkpoint": str(getattr(policy, "source", checkpoint)),
+                                         "stages_s": stages.seconds}, indent=2) + "\n")
+    for name in ("motion", "commands", "tracking", "summary"):
+        files[name] = out / {"motion": "motion.npz", "commands": "commands.npz", "tracking": "tracking.csv",
+                             "summary": "summary.json"}[name]
+    files["timings"] = out / TIMINGS_FILE
+    return DemoResult(out=out, frames=motion.frames, duration_s=motion.frames / fps, summary=summary,
+                      stages=stages, files=files)
+
+
+def _generate(policy, features: np.ndarray, fps: float, seed: int, progress: bool) -> FaceMotion:
+    """One clip from the policy, with a one-step progress bar (generation runs as one call)."""
+    with tqdm(total=features.shape[0], unit="frame", desc="generate", disable=not progress) as bar:
+        motion = policy.generate(features, fps, history=None, seed=seed)
+        bar.update(features.shape[0])
+    if not motion.is_robot_preset:
+        raise InputError(f"{getattr(policy, 'source', 'policy')}: produced {motion.expression.shape[1]} expression "
+                         "columns, not the 52 ARKit blendshapes the twin needs")
+    return motion
+
+
+def format_summary(result: DemoResult) -> str:
+    """The closing summary: outputs, frames, tracking error, violations, wall time per stage."""
+    s = result.summary
+    channels = s["channels"]
+    rmse = {name: c["rmse"] for name, c in channels.items()}
+    worst = max(rmse, key=rmse.get)
+    lines = [f"demo: {result.frames} frames ({result.duration_s:.1f} s at {s['fps']:g} fps, "
+             f"{s['ticks']} servo ticks at {s['servo_hz']:g} Hz) in {result.out}"]
+    for name, path in result.files.items():
+        lines.append(f"  {name:<10} {path}")
+    lines.append(f"tracking: mean RMSE {np.mean(list(rmse.values())):.4f} (channel units), worst {worst} "
+                 f"{rmse[worst]:.4f}; overshoots {s['overshoots']}")
+    lines.append(f"violations: {s['limit_violations']} range, {s['rate_violations']} rate "
+                 "(counted from commands.npz read back)")
+    lines.append("wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.seconds.items())
+                 + f"; total {result.stages.total_s:.1f} s")
+    return "\n".join(lines)
+
+
+def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str | os.PathLike, *,
+                  audio: str | os.PathLike | None = None, spec=None, rules=None, camera: str = "front",
+                  size: tuple[int, int] = PANEL_SIZE, progress: bool = False, desc: str = "render") -> int:
+    """Ground each motion, run it through one twin, and write the faces side by side, labelled.
+
+    Each motion's achieved pose is kept per frame (one pass of the twin per motion), then the frames
+    are rendered panel by panel from those poses and written with the audio track. The video has the
+    frames of the shortest motion. Returns the frame count.
+    """
+    from realm_sim.render import FaceRenderer, VideoWriter  # first: it picks the GL backend before mujoco loads
+
+    import mujoco
+
+    from realm_sim.grounding import ground
+    from realm_sim.sim import simulate
+    from realm_sim.spec import load_spec
+    from realm_sim.strip import label_panel, side_by_side
+    from realm_sim.twin import Twin
+
+    if len(motions) != len(labels) or not motions:
+        raise ValueError(f"{len(motions)} motions for {len(labels)} labels")
+    for motion, label in zip(motions, labels):
+        if not motion.is_robot_preset:
+            raise InputError(f"{label}: not the robot preset (52 ARKit blendshapes + head): the twin cannot play it")
+    fps = {m.fps for m in motions}
+    if len(fps) != 1:
+        raise InputError(f"motions have different frame rates ({', '.join(f'{f:g}' for f in sorted(fps))} fps)")
+    spec = spec if spec is not None else load_spec()
+    twin = Twin(spec)
+    renderer = FaceRenderer(twin, camera, *size)
+    poses = []
+    try:
+        for motion, label in zip(motions, labels):
+            grounded = ground(motion, spec, rules)
+            qpos = []
+            simulate(twin, grounded.command, ticks_per_frame=grounded.ticks_per_frame,
+                     on_frame=lambda k: qpos.append(twin.data.qpos.copy()))
+            poses.append(qpos)
+        frames = min(len(q) for q in poses)
+        bar_height = 2 * ((max(14, size[0] // 14) + 1) // 2)  # even, so the frame height stays even
+        height = size[1] + bar_height
+        with VideoWriter(out_video, fps.pop(), size[0] * len(motions), height, audio=audio) as writer:
+            for k in tqdm(range(frames), unit="frame", desc=desc, disable=not progress):
+                panels = []
+                for qpos, label in zip(poses, labels):
+                    twin.data.qpos[:] = qpos[k]
+                    mujoco.mj_forward(twin.model, twin.data)
+                    panels.append(label_panel(renderer.render(), label, bar_height))
+                writer.write(side_by_side(panels))
+    finally:
+        renderer.close()
+    return frames

@@ -1,0 +1,73 @@
+"""`realm-sim render`: two motions give one labelled video twice as wide as a panel, with audio."""
+
+from __future__ import annotations
+
+import subprocess
+
+import imageio_ffmpeg
+import numpy as np
+import pytest
+
+from realm_sim import constants
+from realm_sim.audio import save_wav
+from realm_sim.cli import main
+from realm_sim.motion import neutral_motion, save_motion_npz
+
+PANEL = (96, 96)
+FRAMES = 24
+
+
+def read_video(path):
+    """(metadata, frames T x H x W x 3) of an MP4, decoded by imageio-ffmpeg's ffmpeg."""
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    return meta, np.stack([np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in gen])
+
+
+def audio_streams(path) -> list[str]:
+    """The audio stream lines that ffmpeg reports for `path`."""
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)],
+                           capture_output=True, text=True)
+    return [line for line in probe.stderr.splitlines() if "Stream #" in line and "Audio:" in line]
+
+
+@pytest.fixture
+def two_motions(tmp_path):
+    rest = neutral_motion(FRAMES)
+    open_jaw = neutral_motion(FRAMES)
+    open_jaw.expression[:, constants.ARKIT_BLENDSHAPES.index("jawOpen")] = 1.0
+    save_motion_npz(tmp_path / "rest.npz", rest)
+    save_motion_npz(tmp_path / "jaw.npz", open_jaw)
+    t = np.arange(int(16000 * FRAMES / 30)) / 16000
+    save_wav(tmp_path / "speech.wav", 0.3 * np.sin(2 * np.pi * 220 * t), 16000)
+    return tmp_path
+
+
+def test_two_motions_side_by_side(two_motions, capsys):
+    out = two_motions / "compare.mp4"
+    assert main(["render", str(two_motions / "rest.npz"), str(two_motions / "jaw.npz"), "--labels", "rest", "jaw",
+                 "--audio", str(two_motions / "speech.wav"), "--size", f"{PANEL[0]}x{PANEL[1]}",
+                 "--out", str(out)]) == 0
+    meta, frames = read_video(out)
+    assert frames.shape[0] == FRAMES
+    assert frames.shape[2] == 2 * PANEL[0]  # twice as wide as one panel
+    assert frames.shape[1] > PANEL[1]  # panel plus its label bar
+    assert len(audio_streams(out)) == 1
+    # The panels differ (the jaw is open only on the right) and each is not blank.
+    left, right = frames[-1][:, :PANEL[0]].astype(int), frames[-1][:, PANEL[0]:].astype(int)
+    assert np.abs(left - right).mean() > 1.0 and left.std() > 10 and right.std() > 10
+    # Nothing is overwritten without being asked.
+    assert main(["render", str(two_motions / "rest.npz"), "--out", str(out), "--size", "96x96"]) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--labels", "only-one"], "2 motions"),
+    (["--size", "95x96"], "even"),
+    (["--audio", "missing.wav"], "WAV file not found"),
+])
+def test_bad_input_fails_before_rendering(two_motions, capsys, extra, message):
+    out = two_motions / "x.mp4"
+    code = main(["render", str(two_motions / "rest.npz"), str(two_motions / "jaw.npz"), "--out", str(out)] + extra)
+    assert code == 2 and message in capsys.readouterr().err and not out.exists()
