@@ -63,7 +63,7 @@ joint is at 0, so the home keyframe is all zeros. Gains: docs/twin.md.
       <!-- Eyeballs and eyelids: small hinges behind a gearbox. -->
       <default class="eye">
         <joint armature="2e-5" damping="1e-5"/>
-        <position kp="0.8" kv="0.008" forcerange="-0.15 0.15"/>
+        <position kp="0.8" kv="0.008" forcerange="-0.05 0.05"/>
       </default>
       <!-- Brows, lips, nose: cable-driven slides; armature is the reflected mass (kg). -->
       <default class="slide">
