@@ -1,9 +1,10 @@
 """Our four baseline listener policies (stand-ins of ours, not the paper's baselines): mean listener,
 nearest-neighbour retrieval by audio, speaker mirror, and a deterministic GRU sequence regressor.
 
-Each is fitted on training clips, generates one clip at a time from its speaker features (and, for
-the mirror, the speaker's motion) seeded with the clip's first ground-truth listener frame, and is
-saved to / loaded from one `.npz` file. None reads the listener's ground truth beyond that seed frame.
+Each implements policies.base.Policy (registered by name, so `realm-sim generate` runs it like REALM):
+fitted on the training clips, it generates a clip from its speaker features (the mirror: the speaker's
+motion) and the listener history, and is saved to one torch file read with weights_only=True. None
+sees the listener's ground truth beyond the history it is given.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import contextlib
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +23,10 @@ from torch import nn
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
+from policies import register_policy
+from policies.base import Policy
 
-BASELINE_LABELS = {
+BASELINE_LABELS = {  # how tables name them: ours, never the paper's baseline names
     "mean_listener": "mean listener (ours)",
     "nearest_neighbour": "nearest-neighbour retrieval (ours)",
     "speaker_mirror": "speaker mirror (ours)",
@@ -35,90 +38,109 @@ def _motion_array(m: FaceMotion) -> np.ndarray:
     return np.hstack([np.asarray(m.expression, np.float64), np.asarray(m.pose, np.float64)])
 
 
-def _to_motion(frames: np.ndarray, like: FaceMotion) -> FaceMotion:
-    d_x = like.expression.shape[1]
-    return FaceMotion(frames[:, :d_x].copy(), frames[:, d_x:].copy(), like.fps, tuple(like.names))
-
-
-def _check_clips(clips) -> list:
-    clips = list(clips)
+def _training_clips(dataset) -> list:
+    """`dataset.clips("train")` of a ListenerDataset, or a list of clips as given."""
+    clips = list(dataset.clips("train") if hasattr(dataset, "clips") else dataset)
     if not clips:
         raise InputError("no training clips to fit a baseline on")
     return clips
 
 
-class Baseline:
-    """Common fit / generate / save / load of the baselines; subclasses hold their fitted state in arrays."""
+class Baseline(Policy):
+    """Common fit / generate / save / load of our baselines; subclasses keep their fitted state in arrays.
 
-    kind = ""
+    `generate` follows policies.base.Policy; the speaker mirror also needs `speaker_motion` (the
+    batch path passes the clip's). The history's last frame is the listener's state before the clip
+    (the neutral face when there is none).
+    """
+
+    defaults: dict = {}
 
     def __init__(self, **config):
-        self.config = config
+        unknown = sorted(set(config) - set(self.defaults))
+        if unknown:
+            raise InputError(f"{self.name}: unknown settings {', '.join(unknown)}")
+        self.config = {**self.defaults, **config}
         self.state: dict[str, np.ndarray] = {}
+        self.meta: dict = {}
 
     @property
     def label(self) -> str:
-        return BASELINE_LABELS[self.kind]
+        return BASELINE_LABELS[self.name]
 
-    def fit(self, clips, seed: int = 0) -> "Baseline":
-        clips = _check_clips(clips)
+    def fit(self, dataset, seed: int = 0) -> "Baseline":
+        clips = _training_clips(dataset)
+        first = clips[0].listener_motion
         frames = np.concatenate([_motion_array(c.listener_motion) for c in clips])
         self.state["envelope_min"], self.state["envelope_max"] = frames.min(axis=0), frames.max(axis=0)
-        self.state["dims"] = np.array([clips[0].listener_motion.expression.shape[1],
-                                       clips[0].listener_motion.pose.shape[1]])
+        self.meta = {"names": list(first.names), "expression_dim": int(first.expression.shape[1]),
+                     "pose_dim": int(first.pose.shape[1]), "fps": float(first.fps),
+                     "audio_dim": int(clips[0].speaker_features.shape[1]), "seed": int(seed)}
         self._fit(clips, frames, seed)
         return self
 
     def _fit(self, clips, frames: np.ndarray, seed: int) -> None:
         raise NotImplementedError
 
-    def generate(self, clip, seed: int = 0) -> FaceMotion:
-        """Listener motion for one clip (T frames, T from its speaker features), first frame = the seed frame."""
-        if not self.state:
-            raise InputError(f"{self.kind}: not fitted")
-        history = _motion_array(clip.listener_motion)[:1]
-        frames = self._generate(clip, history, seed)
-        frames[0] = history[0]
-        return _to_motion(frames, clip.listener_motion)
+    def generate(self, speaker_features: np.ndarray, fps: float | None = None, history: FaceMotion | None = None,
+                 seed: int = 0, speaker_motion: FaceMotion | None = None) -> FaceMotion:
+        """T listener frames (T = rows of speaker_features) at the training frame rate."""
+        if not self.meta:
+            raise InputError(f"{self.name}: not fitted")
+        m = self.meta
+        a = np.asarray(speaker_features, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != m["audio_dim"] or len(a) == 0:
+            raise InputError(f"{self.name}: speaker features must be T x {m['audio_dim']}, got {a.shape}")
+        if fps is not None and abs(float(fps) - m["fps"]) > 1e-6:
+            raise InputError(f"{self.name}: trained at {m['fps']} fps, the features are at {fps} fps")
+        d = m["expression_dim"] + m["pose_dim"]
+        if history is None:
+            last = np.zeros((1, d))
+        else:
+            last = _motion_array(history)[-1:]
+            if last.shape[1] != d:
+                raise InputError(f"history: {last.shape[1]} motion dimensions, the baseline has {d}")
+        frames = self._generate(a, last, seed, speaker_motion)
+        return FaceMotion(frames[:, :m["expression_dim"]].copy(), frames[:, m["expression_dim"]:].copy(),
+                          m["fps"], tuple(m["names"]))
 
-    def _generate(self, clip, history: np.ndarray, seed: int) -> np.ndarray:
+    def _generate(self, audio: np.ndarray, last: np.ndarray, seed: int,
+                  speaker_motion: FaceMotion | None) -> np.ndarray:
         raise NotImplementedError
 
     def save(self, path: str | os.PathLike) -> None:
-        arrays = {f"state.{k}": v for k, v in self.state.items()}
-        meta = json.dumps({"kind": self.kind, "config": self.config})
+        payload = {"policy": self.name, "config": self.config, "meta": self.meta,
+                   "state": {k: torch.from_numpy(np.asarray(v).copy()) for k, v in self.state.items()}}
         with atomic_path(path) as tmp:
-            with open(tmp, "wb") as f:
-                np.savez(f, meta=np.array(meta), **arrays)
+            torch.save(payload, tmp)
 
-    @staticmethod
-    def load(path: str | os.PathLike) -> "Baseline":
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Baseline":
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                state = {k[len("state."):]: data[k] for k in data.files if k.startswith("state.")}
+            data = torch.load(path, map_location="cpu", weights_only=True)
         except FileNotFoundError:
             raise InputError(f"{path}: file not found") from None
         except Exception as err:
-            raise InputError(f"{path}: not a baseline checkpoint ({err})") from None
-        if meta.get("kind") not in BASELINES:
-            raise InputError(f"{path}: unknown baseline kind {meta.get('kind')!r}")
-        policy = BASELINES[meta["kind"]](**meta["config"])
-        policy.state = state
+            raise InputError(f"{path}: not a baseline checkpoint ({type(err).__name__})") from None
+        kind = data.get("policy") if isinstance(data, dict) else None
+        if kind not in BASELINES:
+            raise InputError(f"{path}: not one of our baselines (policy {kind!r})")
+        policy = BASELINES[kind](**data["config"])
+        policy.meta = data["meta"]
+        policy.state = {k: v.numpy() for k, v in data["state"].items()}
         return policy
 
 
+@register_policy("mean_listener")
 class MeanListener(Baseline):
     """The mean training listener frame, every frame."""
-
-    kind = "mean_listener"
 
     def _fit(self, clips, frames, seed):
         self.state["mean"] = frames.mean(axis=0)
 
-    def _generate(self, clip, history, seed):
-        return np.repeat(self.state["mean"][None], len(clip.speaker_features), axis=0)
+    def _generate(self, audio, last, seed, speaker_motion):
+        return np.repeat(self.state["mean"][None], len(audio), axis=0)
 
 
 def _segment_descriptor(features: np.ndarray, parts: int) -> np.ndarray:
@@ -126,13 +148,11 @@ def _segment_descriptor(features: np.ndarray, parts: int) -> np.ndarray:
     return np.concatenate([p.mean(axis=0) for p in np.array_split(features, parts)])
 
 
+@register_policy("nearest_neighbour")
 class NearestNeighbour(Baseline):
     """Per segment of the speaker's audio, the listener motion of the closest training segment (by audio)."""
 
-    kind = "nearest_neighbour"
-
-    def __init__(self, segment_frames: int = 32, stride_frames: int = 8, parts: int = 4):
-        super().__init__(segment_frames=segment_frames, stride_frames=stride_frames, parts=parts)
+    defaults = {"segment_frames": 32, "stride_frames": 8, "parts": 4}
 
     def _fit(self, clips, frames, seed):
         seg, stride, parts = self.config["segment_frames"], self.config["stride_frames"], self.config["parts"]
@@ -146,12 +166,12 @@ class NearestNeighbour(Baseline):
                 keys.append(_segment_descriptor(a[start:start + seg], parts))
                 motions.append(m[start:start + seg])
         if not keys:
-            raise InputError(f"{self.kind}: every training clip is shorter than a segment ({seg} frames)")
+            raise InputError(f"{self.name}: every training clip is shorter than a segment ({seg} frames)")
         self.state["keys"], self.state["motions"] = np.array(keys), np.array(motions)
 
-    def _generate(self, clip, history, seed):
+    def _generate(self, audio, last, seed, speaker_motion):
         seg, parts = self.config["segment_frames"], self.config["parts"]
-        a = (clip.speaker_features - self.state["audio_mean"]) / self.state["audio_std"]
+        a = (audio - self.state["audio_mean"]) / self.state["audio_std"]
         keys = self.state["keys"]
         out = []
         for start in range(0, len(a), seg):
@@ -164,17 +184,15 @@ class NearestNeighbour(Baseline):
         return np.concatenate(out).copy()
 
 
+@register_policy("speaker_mirror")
 class SpeakerMirror(Baseline):
-    """The speaker's own motion, delayed by d frames (d fitted on training clips by L1; seed frame before d)."""
+    """The speaker's own motion, delayed by d frames (d fitted on training clips by L1; history before d)."""
 
-    kind = "speaker_mirror"
-
-    def __init__(self, max_delay_frames: int = 30):
-        super().__init__(max_delay_frames=max_delay_frames)
+    defaults = {"max_delay_frames": 30}
 
     @staticmethod
-    def _mirror(speaker: np.ndarray, history: np.ndarray, delay: int) -> np.ndarray:
-        return np.concatenate([np.repeat(history[:1], min(delay, len(speaker)), axis=0), speaker[:len(speaker) - delay]])
+    def _mirror(speaker: np.ndarray, last: np.ndarray, delay: int) -> np.ndarray:
+        return np.concatenate([np.repeat(last[-1:], min(delay, len(speaker)), axis=0), speaker[:len(speaker) - delay]])
 
     def _fit(self, clips, frames, seed):
         errors = []
@@ -189,12 +207,13 @@ class SpeakerMirror(Baseline):
         self.state["delay_frames"] = np.array(int(np.argmin(errors)))
         self.state["train_l1_by_delay"] = np.array(errors)
 
-    def _generate(self, clip, history, seed):
-        speaker = _motion_array(clip.speaker_motion)
-        if len(speaker) != len(clip.speaker_features):
-            raise InputError(f"{clip.clip_id}: speaker motion has {len(speaker)} frames, "
-                             f"speaker features {len(clip.speaker_features)}")
-        return self._mirror(speaker, history, int(self.state["delay_frames"]))
+    def _generate(self, audio, last, seed, speaker_motion):
+        if speaker_motion is None:
+            raise InputError(f"{self.name}: needs the speaker's motion (speaker_motion)")
+        speaker = _motion_array(speaker_motion)
+        if speaker.shape != (len(audio), last.shape[1]):
+            raise InputError(f"{self.name}: speaker motion is {speaker.shape}, expected ({len(audio)}, {last.shape[1]})")
+        return self._mirror(speaker, last, int(self.state["delay_frames"]))
 
 
 @contextlib.contextmanager
@@ -236,16 +255,16 @@ class RegressorConfig:
     weight_decay: float = 1e-4
     velocity_weight: float = 1.0
     max_windows: int | None = None  # cap on training windows per epoch (random subset), None = all
-    extra: dict = field(default_factory=dict)
 
 
+@register_policy("sequence_regressor")
 class SequenceRegressor(Baseline):
     """Deterministic GRU regressor on audio and the history frame: L1 + velocity loss, no refinement, no delay prior."""
 
-    kind = "sequence_regressor"
+    defaults = asdict(RegressorConfig())
 
     def __init__(self, **config):
-        super().__init__(**asdict(RegressorConfig(**config)))
+        super().__init__(**config)
         self._net: _GRURegressor | None = None
 
     def _build(self, audio_dim: int, motion_dim: int) -> _GRURegressor:
@@ -315,21 +334,21 @@ class SequenceRegressor(Baseline):
             self._net = net.eval()
         return self._net
 
-    def _generate(self, clip, history, seed):
-        a = torch.tensor(self._norm_audio(clip.speaker_features), dtype=torch.float32)[None]
-        h = torch.tensor(self._norm_motion(history[:1]), dtype=torch.float32)
+    def _generate(self, audio, last, seed, speaker_motion):
+        a = torch.tensor(self._norm_audio(audio), dtype=torch.float32)[None]
+        h = torch.tensor(self._norm_motion(last[-1:]), dtype=torch.float32)
         with torch.no_grad(), _one_thread():
             y = self._network()(a, h)[0].numpy().astype(np.float64)
         frames = y * self.state["motion_std"] + self.state["motion_mean"]
         return np.clip(frames, self.state["envelope_min"], self.state["envelope_max"])
 
 
-BASELINES: dict[str, type[Baseline]] = {cls.kind: cls for cls in
+BASELINES: dict[str, type[Baseline]] = {cls.name: cls for cls in
                                         (MeanListener, NearestNeighbour, SpeakerMirror, SequenceRegressor)}
 
 
-def make_baseline(kind: str, **config) -> Baseline:
-    """A new, unfitted baseline of `kind` (one of BASELINES)."""
-    if kind not in BASELINES:
-        raise InputError(f"unknown baseline {kind!r}; choose one of {', '.join(BASELINES)}")
-    return BASELINES[kind](**config)
+def make_baseline(name: str, **config) -> Baseline:
+    """A new, unfitted baseline `name` (one of BASELINES) with settings overriding its defaults."""
+    if name not in BASELINES:
+        raise InputError(f"unknown baseline {name!r}; choose one of {', '.join(BASELINES)}")
+    return BASELINES[name](**config)

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from policies import baselines
+from policies import baselines, load_policy, policy_names
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
 
@@ -33,6 +33,12 @@ def make_clip(i, frames=160, seed=0):
                     FaceMotion(listener[:, :52], listener[:, 52:], FPS))
 
 
+def run(policy, clip, **kw):
+    """What the batch generate path does: history = the clip's first ground-truth frame."""
+    first = FaceMotion(clip.listener_motion.expression[:1], clip.listener_motion.pose[:1], FPS)
+    return policy.generate(clip.speaker_features, FPS, history=first, speaker_motion=clip.speaker_motion, **kw)
+
+
 @pytest.fixture(scope="module")
 def clips():
     return [make_clip(i) for i in range(6)]
@@ -42,36 +48,36 @@ def clips():
 def test_contract_and_save_load(kind, clips, tmp_path):
     config = {"epochs": 2, "window_frames": 64} if kind == "sequence_regressor" else {}
     policy = baselines.make_baseline(kind, **config).fit(clips[:4], seed=0)
-    assert "(ours)" in policy.label
+    assert "(ours)" in policy.label and kind in policy_names()
     test = clips[4]
-    out = policy.generate(test, seed=0)
+    out = run(policy, test)
     assert out.expression.shape == (160, 52) and out.pose.shape == (160, 3) and out.fps == FPS
     assert np.all(np.isfinite(out.expression)) and np.all(np.isfinite(out.pose))
-    np.testing.assert_array_equal(out.expression[0], test.listener_motion.expression[0])
-    policy.save(tmp_path / "p.npz")
-    again = baselines.Baseline.load(tmp_path / "p.npz")
-    np.testing.assert_allclose(again.generate(test, seed=0).expression, out.expression, atol=1e-6)
-    # deterministic: same seed, same output
-    np.testing.assert_array_equal(policy.generate(test, seed=0).pose, out.pose)
+    policy.save(tmp_path / "p.pt")
+    again = load_policy(tmp_path / "p.pt")  # through the registry, as `realm-sim generate` loads it
+    assert type(again) is type(policy)
+    np.testing.assert_allclose(run(again, test).expression, out.expression, atol=1e-6)
+    np.testing.assert_array_equal(run(policy, test).pose, out.pose)  # deterministic
 
 
 def test_mean_listener_is_training_mean(clips):
     policy = baselines.MeanListener().fit(clips[:4])
     expected = np.concatenate([c.listener_motion.expression for c in clips[:4]]).mean(axis=0)
-    np.testing.assert_allclose(policy.generate(clips[5]).expression[1:], np.tile(expected, (159, 1)))
+    np.testing.assert_allclose(run(policy, clips[5]).expression, np.tile(expected, (160, 1)))
 
 
 def test_speaker_mirror_fits_the_true_lag(clips):
     policy = baselines.SpeakerMirror().fit(clips[:4])
     assert int(policy.state["delay_frames"]) == LAG
-    out = policy.generate(clips[5])
-    np.testing.assert_allclose(out.expression, clips[5].listener_motion.expression)
+    np.testing.assert_allclose(run(policy, clips[5]).expression, clips[5].listener_motion.expression)
+    with pytest.raises(InputError, match="speaker's motion"):
+        policy.generate(clips[5].speaker_features, FPS)
 
 
 def test_nearest_neighbour_retrieves_the_matching_training_segment(clips):
     policy = baselines.NearestNeighbour(segment_frames=32, stride_frames=32).fit(clips[:4])
-    out = policy.generate(clips[2])  # a training clip: every segment's audio is in the index
-    np.testing.assert_allclose(out.expression[1:], clips[2].listener_motion.expression[1:])
+    out = run(policy, clips[2])  # a training clip: every segment's audio is in the index
+    np.testing.assert_allclose(out.expression, clips[2].listener_motion.expression)
 
 
 def audio_driven_clip(i, frames=160):
@@ -91,7 +97,7 @@ def test_sequence_regressor_learns_and_is_deterministic():
     assert losses[-1] < 0.8 * losses[0]
     other = baselines.SequenceRegressor(**config).fit(train, seed=1)
     test = audio_driven_clip(9)
-    np.testing.assert_array_equal(other.generate(test).expression, policy.generate(test).expression)
+    np.testing.assert_array_equal(run(other, test).expression, run(policy, test).expression)
 
 
 def test_bad_input(tmp_path, clips):
@@ -99,8 +105,15 @@ def test_bad_input(tmp_path, clips):
         baselines.MeanListener().fit([])
     with pytest.raises(InputError, match="unknown baseline"):
         baselines.make_baseline("listenformer")
-    (tmp_path / "bad.npz").write_bytes(b"nope")
-    with pytest.raises(InputError, match="bad.npz"):
-        baselines.Baseline.load(tmp_path / "bad.npz")
+    (tmp_path / "bad.pt").write_bytes(b"nope")
+    with pytest.raises(InputError, match="bad.pt"):
+        baselines.Baseline.load(tmp_path / "bad.pt")
     with pytest.raises(InputError, match="not fitted"):
-        baselines.MeanListener().generate(clips[0])
+        baselines.MeanListener().generate(clips[0].speaker_features, FPS)
+    with pytest.raises(InputError, match="unknown settings"):
+        baselines.MeanListener(window=3)
+    fitted = baselines.MeanListener().fit(clips[:2])
+    with pytest.raises(InputError, match="T x 81"):
+        fitted.generate(np.zeros((10, 5)), FPS)
+    with pytest.raises(InputError, match="fps"):
+        fitted.generate(clips[0].speaker_features, 25.0)
