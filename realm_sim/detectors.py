@@ -196,3 +196,47 @@ def decile_velocity(motion_blocks: list[np.ndarray], gates: list[np.ndarray], fr
         out.update(t_statistic=float(t.statistic), p_ttest=float(t.pvalue),
                    p_wilcoxon=float(scipy.stats.wilcoxon(top_a, bottom_a).pvalue))
     return out
+
+
+# --- speech cues (the synthetic benchmark's checks) ---------------------------------------------
+
+PAUSE_MIN_S = 0.45  # silence at least this long after sound: a pause onset
+EMPHASIS_PITCH_RATIO = 1.22  # voiced frames this far above the clip's median pitch ...
+EMPHASIS_ENERGY_NATS = 0.5  # ... and this far above the median speech log energy
+
+
+def speech_cues(samples: np.ndarray, sample_rate_hz: float, fps: float, frames: int | None = None) -> dict:
+    """Cue onsets (frame indices) found in a speaker's waveform from energy and pitch alone.
+
+    - `pause_onset`: first frame of a silence of >= PAUSE_MIN_S after sound, where a frame is silent
+      when its log energy is below 30% of the way from the clip's 5th to its 95th percentile;
+    - `emphasis`: first frame of a run (>= 2 frames) that is voiced, above EMPHASIS_PITCH_RATIO x the
+      clip's median pitch and EMPHASIS_ENERGY_NATS above the median log energy of sounding frames;
+      runs less than 0.3 s apart are one cue.
+    """
+    feats = audio.audio_features(samples, sample_rate_hz, fps, frames)
+    f0 = audio.pitch_hz(samples, sample_rate_hz, fps, len(feats))
+    energy = feats[:, audio.N_MELS]
+    lo, hi = np.percentile(energy, [5, 95])
+    sounding = energy > lo + 0.3 * (hi - lo)
+    min_run = int(np.ceil(PAUSE_MIN_S * fps))
+    pauses = [s for s, e in _runs(~sounding) if e - s >= min_run and s > 0 and sounding[s - 1]]
+    voiced = (f0 > 0) & sounding
+    emphasis = []
+    if voiced.any():
+        high = voiced & (f0 > EMPHASIS_PITCH_RATIO * np.median(f0[voiced])) & (
+            energy > np.median(energy[sounding]) + EMPHASIS_ENERGY_NATS)
+        for s, e in _runs(high):
+            if e - s >= 2 and (not emphasis or s - emphasis[-1][1] >= 0.3 * fps):
+                emphasis.append((s, e))
+            elif emphasis and s - emphasis[-1][1] < 0.3 * fps:
+                emphasis[-1] = (emphasis[-1][0], e)
+    return {"pause_onset": np.array(pauses, dtype=np.int64),
+            "emphasis": np.array([s for s, _ in emphasis], dtype=np.int64)}
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, end) index pairs (end exclusive) of the True runs of a boolean array."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))

@@ -206,10 +206,12 @@ def synthesize_speech(rng: np.random.Generator, spk: Speaker, timeline: dict, fr
         offsets = 1.0 + 0.05 * rng.standard_normal(len(syl))
         decline = 1.08 - 0.16 * ((t * 0.25) % 1.0)
         f0 = spk.f0_hz * offsets[idx] * decline * (1.0 + 0.05 * np.sin(np.pi * u)) * np.where(emph[idx], 1.4, 1.0)
-    voiced = np.zeros(n)
     phase = 2.0 * np.pi * np.cumsum(f0) / sr
-    for k in range(1, 11):
-        voiced += np.sin(k * phase) / k
+    two_cos, s_prev, s_k = 2.0 * np.cos(phase), np.zeros(n), np.sin(phase)
+    voiced = s_k.copy()
+    for k in range(2, 11):  # sin(k phase) by the Chebyshev recurrence: 10 harmonics, 1/k roll-off
+        s_prev, s_k = s_k, two_cos * s_k - s_prev
+        voiced += s_k / k
     noise = rng.standard_normal(n)
     speech = env * (0.8 * voiced + 0.15 * noise)
     for start, end in timeline["laughs"]:  # "ha" pulses: breathy, high and falling pitch
@@ -426,10 +428,16 @@ def plan_splits(config: SynthConfig) -> list[tuple[str, str, int]]:
         raise InputError(f"--clips must be at least 3 (one per split: train, test, ood), got {n}")
     n_test = max(1, int(round(SPLIT_FRACTIONS["test"] * n)))
     n_ood = max(1, int(round(SPLIT_FRACTIONS["ood"] * n)))
+    n_train = n - n_test - n_ood
+    seen = min(N_SEEN_LISTENERS, n_train)  # every test listener also appears in train
     plan = []
     for i in range(n):
-        split = "train" if i < n - n_test - n_ood else ("test" if i < n - n_ood else "ood")
-        listener = i % N_SEEN_LISTENERS if split != "ood" else N_SEEN_LISTENERS + i % N_OOD_LISTENERS
+        if i < n_train:
+            split, listener = "train", i % seen
+        elif i < n_train + n_test:
+            split, listener = "test", (i - n_train) % seen
+        else:
+            split, listener = "ood", N_SEEN_LISTENERS + (i - n_train - n_test) % N_OOD_LISTENERS
         plan.append((f"clip_{i:04d}", split, listener))
     return plan
 

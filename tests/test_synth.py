@@ -1,0 +1,107 @@
+"""Synthetic benchmark: determinism, robot-side ranges, and the truth recovered from the signals alone."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from realm_sim import audio, cli, constants, detectors, synth
+from realm_sim.motion import load_motion_npz
+
+
+def _generate(out: Path, **kw) -> dict:
+    cfg = synth.SynthConfig(**{"clips": 3, "seed": 0, "duration_s": (8.0, 10.0), **kw})
+    return synth.generate_dataset(cfg, out)
+
+
+def _files(root: Path) -> dict:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_same_seed_gives_identical_bytes_and_other_seeds_differ(tmp_path):
+    _generate(tmp_path / "a", seed=7)
+    _generate(tmp_path / "b", seed=7)
+    _generate(tmp_path / "c", seed=8)
+    a, b, c = _files(tmp_path / "a"), _files(tmp_path / "b"), _files(tmp_path / "c")
+    assert len(a) == 3 * 4 + 1 and a == b
+    differing = [k for k in a if k in c and a[k] != c[k]]
+    assert any(k.endswith("speaker.wav") for k in differing)
+    assert any(k.endswith("listener.npz") for k in differing)
+
+
+def test_layout_ranges_identities_and_summary(tmp_path):
+    meta = _generate(tmp_path / "d", clips=7)
+    root = tmp_path / "d"
+    on_disk = json.loads((root / "dataset.json").read_text())
+    assert on_disk["summary"] == meta["summary"] and on_disk["preset"] == "robot" and on_disk["fps"] == 30.0
+    assert {s: len(v) for s, v in on_disk["splits"].items()} == {"train": 5, "test": 1, "ood": 1}
+    ids = {s: {json.loads((root / s / c / "truth.json").read_text())["listener_id"] for c in clips}
+           for s, clips in on_disk["splits"].items()}
+    assert ids["test"] <= ids["train"] and not (ids["ood"] & ids["train"])
+    for split, clips in on_disk["splits"].items():
+        for clip in clips:
+            folder = root / split / clip
+            samples, sr = audio.load_wav(folder / "speaker.wav")
+            assert sr == 16000
+            for name in ("speaker.npz", "listener.npz"):
+                m = load_motion_npz(folder / name)
+                assert m.is_robot_preset and m.fps == 30.0
+                assert audio.frames_for_samples(len(samples), sr, m.fps) == m.frames
+                assert m.blendshapes.min() >= 0.0 and m.blendshapes.max() <= 1.0
+                for axis, (lo, hi) in enumerate(synth.HEAD_LIMITS_RAD):
+                    assert lo <= m.head[:, axis].min() and m.head[:, axis].max() <= hi
+            lst = load_motion_npz(folder / "listener.npz")
+            assert lst.blendshapes[:, constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")].max() > 0.85
+
+
+@pytest.mark.parametrize("lag", [4, 8, 12])
+def test_reactions_follow_cues_detected_in_the_wav_by_the_lag(tmp_path, lag):
+    """Cue onsets from the WAV's energy and pitch; reaction onsets from the listener's head velocity; no truth.json."""
+    root = tmp_path / f"lag{lag}"
+    synth.generate_dataset(synth.SynthConfig(clips=3, seed=11, lag_frames=lag, duration_s=(45.0, 50.0)), root)
+    offsets = []
+    for listener_npz in sorted(root.glob("*/*/listener.npz")):
+        motion = load_motion_npz(listener_npz)
+        samples, sr = audio.load_wav(listener_npz.parent / "speaker.wav")
+        cues = detectors.speech_cues(samples, sr, motion.fps, motion.frames)
+        assert len(cues["pause_onset"]) and len(cues["emphasis"])
+        onsets = detectors.reaction_onsets(motion.head)
+        for cue in np.union1d(cues["pause_onset"], cues["emphasis"]):
+            following = onsets[(onsets >= cue) & (onsets <= cue + motion.fps)]  # first onset within 1 s
+            if len(following):
+                offsets.append(int(following[0] - cue))
+    assert len(offsets) >= 30
+    assert abs(np.median(offsets) - lag) <= 1.0
+
+
+def test_blink_rate_and_duration_from_the_shared_detector_match_the_sidecar(tmp_path):
+    root = tmp_path / "blinks"
+    synth.generate_dataset(synth.SynthConfig(clips=4, seed=3, duration_s=(50.0, 60.0)), root)
+    openness, truth_blinks, seconds = [], [], 0.0
+    for listener_npz in sorted(root.glob("*/*/listener.npz")):
+        openness.append(detectors.eye_openness_from_blendshapes(load_motion_npz(listener_npz).blendshapes))
+        truth = json.loads((listener_npz.parent / "truth.json").read_text())
+        truth_blinks += truth["blinks"]
+        seconds += truth["duration_s"]
+    measured = detectors.blink_statistics(openness, 30.0)
+    truth_rate = 60.0 * len(truth_blinks) / seconds
+    truth_ms = 1000.0 * np.mean([b["duration_s"] for b in truth_blinks])
+    assert 12.0 <= truth_rate <= 24.0 and 240.0 <= truth_ms <= 340.0  # human-like
+    assert abs(measured["rate_bpm"] - truth_rate) <= 0.05 * truth_rate
+    assert abs(measured["duration_ms"] - truth_ms) <= 0.05 * truth_ms
+
+
+def test_cli_synth_prints_summary_and_refuses_bad_input(tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert cli.main(["dataset", "synth", "--out", str(out), "--clips", "3", "--seed", "1",
+                     "--duration-s", "6", "8", "--lag-frames", "4"]) == 0
+    printed = capsys.readouterr().out
+    assert "clips 3" in printed and "blinks" in printed and "lag 4 frames" in printed
+    assert cli.main(["dataset", "synth", "--out", str(out), "--clips", "3"]) == 2  # exists, not empty
+    assert "not empty" in capsys.readouterr().err
+    assert cli.main(["dataset", "synth", "--out", str(tmp_path / "x"), "--clips", "2"]) == 2
+    assert "--clips" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    assert cli.main(["dataset", "info", str(out)]) == 0
+    assert '"layout": "synthetic"' in capsys.readouterr().out
