@@ -1,0 +1,52 @@
+"""Physical grounding: face motion -> retarget -> smooth -> calibrate -> clamp -> Ruckig -> servo commands."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from realm_sim import calibration, limiter, retarget, smoothing
+from realm_sim.motion import FaceMotion, validate_motion
+from realm_sim.spec import ChannelSpec
+
+
+@dataclass
+class Grounded:
+    """The grounding path's output for one clip (channel units, spec order)."""
+
+    target: np.ndarray  # ticks x C: after smoothing, calibration and clamp, before Ruckig (held per frame)
+    command: np.ndarray  # ticks x C: Ruckig's output, one row per servo tick
+    saturated: np.ndarray  # frames x C bool: frames whose target the clamp changed
+    rate_hz: float  # servo rate
+    fps: float  # frame rate of the motion
+    guard_count: int = 0  # (tick, channel) entries the limiter's final clip changed (expected 0)
+
+    @property
+    def ticks_per_frame(self) -> int:
+        return int(round(self.rate_hz / self.fps))
+
+
+def ground(motion: FaceMotion, spec: ChannelSpec, rules: retarget.RetargetRules | None = None,
+           neutral: FaceMotion | None = None, neutral_frames: int | None = None) -> Grounded:
+    """Ground a clip offline (centred smoothing).
+
+    q_ref is the mean of the smoothed retargeted `neutral` clip when one is given, else of the first
+    `neutral_frames` frames (default: one second, `calibration.default_neutral_frames`).
+    """
+    validate_motion(motion)
+    if rules is None:
+        rules = retarget.load_rules(channels=spec.names)
+    q_smooth, v_smooth, a_smooth = smoothing.smooth(retarget.retarget(motion, rules, spec), motion.fps)
+    if neutral is not None:
+        validate_motion(neutral, "neutral clip")
+        neutral_q, _, _ = smoothing.smooth(retarget.retarget(neutral, rules, spec), neutral.fps)
+        q_ref = neutral_q.mean(axis=0)
+    else:
+        q_ref = calibration.reference(q_smooth, neutral_frames, motion.fps)
+    u = calibration.calibrate(q_smooth, q_ref, spec.vector("q0"))
+    command, saturated, guard_count = limiter.limit(u, v_smooth, a_smooth, spec, motion.fps)
+    ticks = command.shape[0] // motion.frames
+    target = np.repeat(np.clip(u, spec.vector("q_min"), spec.vector("q_max")), ticks, axis=0)
+    return Grounded(target=target, command=command, saturated=saturated, rate_hz=spec.timing.servo_hz,
+                    fps=float(motion.fps), guard_count=guard_count)
