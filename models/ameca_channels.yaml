@@ -19,44 +19,44 @@ timing:
 
 channels:
   - {name: jaw_pitch, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 1.0,
-     v_max: 8.0, a_max: 200.0, j_max: 6000.0, actuators: [jaw_pitch], joint: {scale: -0.30, offset: 0.30}}
+     v_max: 13.5, a_max: 293, j_max: 6360, actuators: [jaw_pitch], joint: {scale: -0.30, offset: 0.30}}
   - {name: jaw_yaw, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.5,
-     v_max: 4.0, a_max: 100.0, j_max: 3000.0, actuators: [jaw_yaw], joint: {scale: 0.24, offset: -0.12}}
+     v_max: 6.77, a_max: 147, j_max: 3180, actuators: [jaw_yaw], joint: {scale: 0.24, offset: -0.12}}
   - {name: brow_inner_left, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.5,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [brow_inner_left], joint: {scale: 0.012, offset: -0.006}}
+     v_max: 6.77, a_max: 147, j_max: 3180, actuators: [brow_inner_left], joint: {scale: 0.012, offset: -0.006}}
   - {name: brow_inner_right, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.5,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [brow_inner_right], joint: {scale: 0.012, offset: -0.006}}
+     v_max: 6.77, a_max: 147, j_max: 3180, actuators: [brow_inner_right], joint: {scale: 0.012, offset: -0.006}}
   - {name: brow_outer_left, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.5,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [brow_outer_left], joint: {scale: 0.012, offset: -0.006}}
+     v_max: 6.77, a_max: 147, j_max: 3180, actuators: [brow_outer_left], joint: {scale: 0.012, offset: -0.006}}
   - {name: brow_outer_right, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.5,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [brow_outer_right], joint: {scale: 0.012, offset: -0.006}}
+     v_max: 6.77, a_max: 147, j_max: 3180, actuators: [brow_outer_right], joint: {scale: 0.012, offset: -0.006}}
   - {name: eyelid_upper_left, unit: normalized, q_min: -1.0, q_max: 2.0, q0: 1.0,
-     v_max: 33.0, a_max: 710.0, j_max: 15500.0, actuators: [eyelid_upper_left], joint: {scale: 0.55, offset: -0.55}}
+     v_max: 41.6, a_max: 1510, j_max: 49600, actuators: [eyelid_upper_left], joint: {scale: 0.55, offset: -0.55}}
   - {name: eyelid_upper_right, unit: normalized, q_min: -1.0, q_max: 2.0, q0: 1.0,
-     v_max: 33.0, a_max: 710.0, j_max: 15500.0, actuators: [eyelid_upper_right], joint: {scale: 0.55, offset: -0.55}}
+     v_max: 41.6, a_max: 1510, j_max: 49600, actuators: [eyelid_upper_right], joint: {scale: 0.55, offset: -0.55}}
   - {name: eyelid_lower_left, unit: normalized, q_min: -1.0, q_max: 2.0, q0: 0.0,
-     v_max: 12.0, a_max: 300.0, j_max: 9000.0, actuators: [eyelid_lower_left], joint: {scale: 0.25, offset: 0.0}}
+     v_max: 27.1, a_max: 587, j_max: 12700, actuators: [eyelid_lower_left], joint: {scale: 0.25, offset: 0.0}}
   - {name: eyelid_lower_right, unit: normalized, q_min: -1.0, q_max: 2.0, q0: 0.0,
-     v_max: 12.0, a_max: 300.0, j_max: 9000.0, actuators: [eyelid_lower_right], joint: {scale: 0.25, offset: 0.0}}
+     v_max: 27.1, a_max: 587, j_max: 12700, actuators: [eyelid_lower_right], joint: {scale: 0.25, offset: 0.0}}
   - {name: gaze_pitch, unit: rad, q_min: -1.1, q_max: 1.1, q0: 0.0,
-     v_max: 12.0, a_max: 300.0, j_max: 9000.0, actuators: [eye_left_pitch, eye_right_pitch], joint: {scale: 0.45, offset: 0.0}}
+     v_max: 14.9, a_max: 323, j_max: 6990, actuators: [eye_left_pitch, eye_right_pitch], joint: {scale: 0.45, offset: 0.0}}
   - {name: gaze_yaw, unit: rad, q_min: -2.3, q_max: 2.3, q0: 0.0,
-     v_max: 20.0, a_max: 500.0, j_max: 15000.0, actuators: [eye_left_yaw, eye_right_yaw], joint: {scale: 0.30, offset: 0.0}}
+     v_max: 31.1, a_max: 675, j_max: 14600, actuators: [eye_left_yaw, eye_right_yaw], joint: {scale: 0.30, offset: 0.0}}
   - {name: head_pitch, unit: rad, q_min: -0.5, q_max: 0.3, q0: 0.0,
-     v_max: 2.9, a_max: 36.0, j_max: 450.0, actuators: [neck_pitch], joint: {scale: 1.0, offset: 0.0}}
+     v_max: 2.36, a_max: 29.6, j_max: 372, actuators: [neck_pitch], joint: {scale: 1.0, offset: 0.0}}
   - {name: head_yaw, unit: rad, q_min: -0.5, q_max: 0.5, q0: 0.0,
-     v_max: 2.9, a_max: 36.0, j_max: 450.0, actuators: [neck_yaw], joint: {scale: 1.0, offset: 0.0}}
+     v_max: 2.36, a_max: 29.6, j_max: 372, actuators: [neck_yaw], joint: {scale: 1.0, offset: 0.0}}
   - {name: head_roll, unit: rad, q_min: -0.3, q_max: 0.3, q0: 0.0,
-     v_max: 2.9, a_max: 36.0, j_max: 450.0, actuators: [neck_roll], joint: {scale: 1.0, offset: 0.0}}
+     v_max: 2.36, a_max: 29.6, j_max: 372, actuators: [neck_roll], joint: {scale: 1.0, offset: 0.0}}
   - {name: lip_corner_raise_left, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.47,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [lip_corner_left], joint: {scale: 0.010, offset: -0.0047}}
+     v_max: 7.18, a_max: 155, j_max: 3370, actuators: [lip_corner_left], joint: {scale: 0.010, offset: -0.0047}}
   - {name: lip_corner_raise_right, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.47,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [lip_corner_right], joint: {scale: 0.010, offset: -0.0047}}
+     v_max: 7.18, a_max: 155, j_max: 3370, actuators: [lip_corner_right], joint: {scale: 0.010, offset: -0.0047}}
   - {name: lip_top_raise_left, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.3,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [lip_top_left], joint: {scale: 0.006, offset: -0.0018}}
+     v_max: 9.48, a_max: 205, j_max: 4450, actuators: [lip_top_left], joint: {scale: 0.006, offset: -0.0018}}
   - {name: lip_top_raise_right, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.3,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [lip_top_right], joint: {scale: 0.006, offset: -0.0018}}
+     v_max: 9.48, a_max: 205, j_max: 4450, actuators: [lip_top_right], joint: {scale: 0.006, offset: -0.0018}}
   - {name: lip_top_raise_mid, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.3,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [lip_top_mid], joint: {scale: 0.006, offset: -0.0018}}
+     v_max: 9.48, a_max: 205, j_max: 4450, actuators: [lip_top_mid], joint: {scale: 0.006, offset: -0.0018}}
   - {name: nose_wrinkle, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.0,
-     v_max: 6.0, a_max: 150.0, j_max: 4500.0, actuators: [nose_wrinkle], joint: {scale: 0.004, offset: 0.0}}
+     v_max: 13.5, a_max: 293, j_max: 6360, actuators: [nose_wrinkle], joint: {scale: 0.004, offset: 0.0}}
