@@ -25,7 +25,9 @@ from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
 
 VIDEO_FILE = "video.mp4"
-AUDIO_FILE = "speaker.wav"
+# The audio track is written this much longer than the video: ffmpeg's -shortest (VideoWriter) then ends
+# the file with the video's last frame; an audio track exactly as long as the video loses that frame.
+AUDIO_TAIL_S = 0.1
 RECORDING_FILE = "recording.rrd"
 TIMINGS_FILE = "timings.json"
 EXAMPLE_SPEECH = constants.ASSETS_DIR / "example_speech.wav"
@@ -95,6 +97,18 @@ def load_policy_for_robot(checkpoint: str | os.PathLike | None):
     return policy
 
 
+def write_audio_track(path: Path, samples: np.ndarray, sample_rate_hz: int, frames: int, fps: float) -> Path:
+    """The WAV a video of `frames` frames carries: `samples` cut or padded with silence to the
+    video's duration plus AUDIO_TAIL_S."""
+    from realm_sim.audio import save_wav
+
+    n = int(round((frames / fps + AUDIO_TAIL_S) * sample_rate_hz))
+    track = np.zeros(n, dtype=np.float32)
+    track[:min(n, len(samples))] = samples[:n]
+    save_wav(path, track, sample_rate_hz)
+    return path
+
+
 def key_traces(spec, command: np.ndarray, rate_hz: float, names=None):
     """Strip traces of the key channels: commanded stream at the servo rate, drawn over [q_min, q_max]."""
     from realm_sim.strip import KEY_CHANNELS, Trace
@@ -126,7 +140,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     summary, the speaker's audio and (by default) a video with the strip under the face."""
     from realm_sim.render import FaceRenderer, VideoWriter  # first: it picks the GL backend before mujoco loads
 
-    from realm_sim.audio import audio_features, load_wav, save_wav
+    from realm_sim.audio import audio_features, load_wav
     from realm_sim.grounding import ground
     from realm_sim.retarget import load_rules
     from realm_sim.runlog import write_run
@@ -164,8 +178,8 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
 
             strip = Strip(size[0], strip_height, motion.frames / fps, audio=samples, sample_rate_hz=sample_rate,
                           gate=motion.gate, fps=fps, traces=key_traces(spec, grounded.command, grounded.rate_hz))
-            save_wav(tmp / AUDIO_FILE, samples, sample_rate)
-            writer = VideoWriter(tmp / VIDEO_FILE, fps, size[0], size[1] + strip_height, audio=tmp / AUDIO_FILE)
+            track = write_audio_track(tmp / ".audio_track.wav", samples, sample_rate, motion.frames, fps)
+            writer = VideoWriter(tmp / VIDEO_FILE, fps, size[0], size[1] + strip_height, audio=track)
         if rerun:
             from realm_sim.recording import RunRecording
 
@@ -187,8 +201,8 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             if writer is not None:
                 with stages.time("encode"):
                     writer.close()
+                track.unlink()
                 files["video"] = out / VIDEO_FILE
-                files["audio"] = out / AUDIO_FILE
         finally:
             if writer is not None:
                 writer.close(ok=False)  # a no-op once closed; otherwise discards the partial video
@@ -255,8 +269,11 @@ def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str |
     """
     from realm_sim.render import FaceRenderer, VideoWriter  # first: it picks the GL backend before mujoco loads
 
+    import tempfile
+
     import mujoco
 
+    from realm_sim.audio import load_wav
     from realm_sim.grounding import ground
     from realm_sim.sim import simulate
     from realm_sim.spec import load_spec
@@ -285,14 +302,19 @@ def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str |
         frames = min(len(q) for q in poses)
         bar_height = 2 * ((max(14, size[0] // 14) + 1) // 2)  # even, so the frame height stays even
         height = size[1] + bar_height
-        with VideoWriter(out_video, fps.pop(), size[0] * len(motions), height, audio=audio) as writer:
-            for k in tqdm(range(frames), unit="frame", desc=desc, disable=not progress):
-                panels = []
-                for qpos, label in zip(poses, labels):
-                    twin.data.qpos[:] = qpos[k]
-                    mujoco.mj_forward(twin.model, twin.data)
-                    panels.append(label_panel(renderer.render(), label, bar_height))
-                writer.write(side_by_side(panels))
+        fps = fps.pop()
+        with tempfile.TemporaryDirectory(prefix="realm_sim_track_") as scratch:
+            track = None
+            if audio is not None:
+                track = write_audio_track(Path(scratch) / "track.wav", *load_wav(audio), frames, fps)
+            with VideoWriter(out_video, fps, size[0] * len(motions), height, audio=track) as writer:
+                for k in tqdm(range(frames), unit="frame", desc=desc, disable=not progress):
+                    panels = []
+                    for qpos, label in zip(poses, labels):
+                        twin.data.qpos[:] = qpos[k]
+                        mujoco.mj_forward(twin.model, twin.data)
+                        panels.append(label_panel(renderer.render(), label, bar_height))
+                    writer.write(side_by_side(panels))
     finally:
         renderer.close()
     return frames

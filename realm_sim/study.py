@@ -20,13 +20,14 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import atomic_path, output_folder
 from realm_sim.errors import InputError
 
 CRITERIA = ("naturalness", "synchrony", "appropriateness", "preference")
 SHEET_COLUMNS = ("rater", "clip", "panel") + CRITERIA
 SCORE_MIN, SCORE_MAX = 1, 5
 KEY_FORMAT = "realm-sim study key v1"
+TRUTH = "ground_truth"  # the method name of the data set's own listener motion (--truth)
 VIDEOS_DIR = "videos"
 SHEET_FILE = "ratings.csv"
 INSTRUCTIONS_FILE = "instructions.md"
@@ -117,6 +118,94 @@ def load_key(path: str | os.PathLike) -> dict:
         if not isinstance(panels, dict) or not panels:
             raise InputError(f"{path}: clip '{clip}' has no panels")
     return key
+
+
+@dataclass(frozen=True)
+class MadeStudy:
+    out: Path  # the rater folder
+    key_path: Path
+    clips: dict[str, dict]  # study clip id -> {"source", "video", "panels"}
+
+
+def default_key_path(out: Path) -> Path:
+    """The answer key beside the rater folder, not inside it: `<out>.key.json`."""
+    return out.with_name(out.name + ".key.json")
+
+
+def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.PathLike], *, clips: int,
+               out: str | os.PathLike, key_path: str | os.PathLike | None = None, seed: int = 0,
+               truth: bool = False, size: tuple[int, int] = (320, 320), camera: str | None = None,
+               spec_path=None, rules_path=None, overwrite: bool = False, progress: bool = False) -> MadeStudy:
+    """Render `clips` random clips of `split`, the methods side by side in a random order per clip.
+
+    `methods` maps a name to a policy's batch output folder (`<folder>/<split>/<clip>.npz`); with
+    `truth` the data set's listener motion is one more method, named TRUTH. Clips are drawn from
+    those every method has. Everything is checked (folders, motions, frame rates) before rendering.
+    """
+    from realm_sim.datasets import open_dataset
+    from realm_sim.demo import check_writable, render_panels
+    from realm_sim.motion import load_motion_npz
+    from realm_sim.retarget import load_rules
+    from realm_sim.spec import load_spec
+
+    out = Path(out)
+    key_path = Path(key_path) if key_path is not None else default_key_path(out)
+    if key_path.resolve().is_relative_to(out.resolve()):
+        raise InputError(f"{key_path}: the answer key must be kept apart, outside the rater folder {out}")
+    if not methods and not truth:
+        raise InputError("--methods: no methods to compare")
+    if len(methods) + int(truth) < 2:
+        raise InputError("--methods: a side-by-side study needs at least two methods (add another or --truth)")
+    if clips < 1:
+        raise InputError(f"--clips: must be at least 1, got {clips}")
+    check_writable(out, overwrite, "rater folder")
+    check_writable(key_path, overwrite, "answer key")
+    spec = load_spec(spec_path) if spec_path is not None else load_spec()
+    rules = load_rules(rules_path, channels=spec.names) if rules_path is not None else None
+    dataset = open_dataset(data)
+    if dataset.preset != "robot":
+        raise InputError(f"{data}: data set preset is {dataset.preset}; only the robot preset drives the twin")
+    ids = dataset.clip_ids(split)
+    available = set(ids)
+    for name, folder in methods.items():
+        folder = Path(folder) / split
+        if not folder.is_dir():
+            raise InputError(f"{folder}: not found (method '{name}' needs its batch output <DIR>/{split}/<clip>.npz)")
+        available &= {p.stem for p in folder.glob("*.npz")}
+    common = [c for c in ids if c in available]
+    if len(common) < clips:
+        raise InputError(f"--clips {clips}: only {len(common)} clip(s) of split '{split}' have motion from every method")
+    rng = np.random.default_rng(seed)
+    chosen = [common[i] for i in sorted(rng.choice(len(common), size=clips, replace=False))]
+    by_id = {c.clip_id: c for c in dataset.clips(split)}
+    names = list(methods) + ([TRUTH] if truth else [])
+    motions = {}
+    for clip_id in chosen:
+        motions[clip_id] = {name: load_motion_npz(Path(folder) / split / f"{clip_id}.npz")
+                            for name, folder in methods.items()}
+        if truth:
+            motions[clip_id][TRUTH] = by_id[clip_id].listener_motion
+        for name, motion in motions[clip_id].items():
+            if abs(motion.fps - dataset.fps) > 1e-6:
+                raise InputError(f"method '{name}', clip '{clip_id}': {motion.fps} fps, the data set is {dataset.fps} fps")
+    study_ids = [f"clip{i + 1:0{max(2, len(str(clips)))}d}" for i in range(clips)]
+    panels = assign_panels(names, study_ids, rng)
+    key_clips = {sid: {"source": clip_id, "video": f"{VIDEOS_DIR}/{sid}.mp4", "panels": panels[sid]}
+                 for sid, clip_id in zip(study_ids, chosen)}
+    with output_folder(out, overwrite=overwrite) as tmp:
+        (tmp / VIDEOS_DIR).mkdir()
+        for sid, entry in key_clips.items():
+            clip = by_id[entry["source"]]
+            render_panels([motions[entry["source"]][m] for m in entry["panels"].values()], list(entry["panels"]),
+                          tmp / entry["video"], audio=clip.audio_path, spec=spec, rules=rules,
+                          camera=camera or "front", size=size, progress=progress, desc=sid)
+        write_sheet(tmp / SHEET_FILE, key_clips)
+        write_instructions(tmp / INSTRUCTIONS_FILE, key_clips)
+    write_key(key_path, {"format": KEY_FORMAT, "data": str(data), "split": split, "seed": seed,
+                         "methods": {name: str(folder) for name, folder in methods.items()}
+                         | ({TRUTH: f"{data} (listener.npz)"} if truth else {}),
+                         "clips": key_clips})
+    return MadeStudy(out=out, key_path=key_path, clips=key_clips)
 
 
 @dataclass(frozen=True)

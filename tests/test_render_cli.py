@@ -14,7 +14,7 @@ from realm_sim.cli import main
 from realm_sim.motion import neutral_motion, save_motion_npz
 
 PANEL = (96, 96)
-FRAMES = 24
+FRAMES = 40
 
 
 def read_video(path):
@@ -36,7 +36,8 @@ def audio_streams(path) -> list[str]:
 def two_motions(tmp_path):
     rest = neutral_motion(FRAMES)
     open_jaw = neutral_motion(FRAMES)
-    open_jaw.expression[:, constants.ARKIT_BLENDSHAPES.index("jawOpen")] = 1.0
+    # Grounding calibrates against the first second (30 frames): the jaw opens after it.
+    open_jaw.expression[30:, constants.ARKIT_BLENDSHAPES.index("jawOpen")] = 1.0
     save_motion_npz(tmp_path / "rest.npz", rest)
     save_motion_npz(tmp_path / "jaw.npz", open_jaw)
     t = np.arange(int(16000 * FRAMES / 30)) / 16000

@@ -109,3 +109,101 @@ def test_duplicate_rating_and_missing_column_and_cli_exit_code(tmp_path, capsys)
     assert len(err) == 1 and "row 2, column 'synchrony'" in err[0]
     (tmp_path / "bad.json").write_text("{}")
     assert main(["study", "analyze", str(sheet), "--key", str(tmp_path / "bad.json")]) == 2
+
+
+# --- study make ---------------------------------------------------------------------------------
+
+from realm_sim import constants  # noqa: E402
+from realm_sim.audio import save_wav  # noqa: E402
+from realm_sim.demo import render_panels  # noqa: E402
+from realm_sim.motion import neutral_motion, save_motion_npz  # noqa: E402
+
+FRAMES, NEUTRAL, PANEL = 48, 30, (64, 64)
+# Neutral for the calibration second, then a smooth 8-frame rise to the pose, held.
+RISE = np.clip((np.arange(FRAMES) - NEUTRAL) / 8.0, 0.0, 1.0) ** 2 * (3 - 2 * np.clip((np.arange(FRAMES) - NEUTRAL) / 8.0, 0.0, 1.0))
+
+
+def _pose(kind):
+    """Three clearly different faces: jaw open, eyes shut, head turned."""
+    m = neutral_motion(FRAMES)
+    if kind == "jaw":
+        m.expression[:, constants.ARKIT_BLENDSHAPES.index("jawOpen")] = RISE
+    elif kind == "blink":
+        for name in ("eyeBlinkLeft", "eyeBlinkRight"):
+            m.expression[:, constants.ARKIT_BLENDSHAPES.index(name)] = RISE
+    else:
+        m.pose[:, 1] = 0.4 * RISE
+    return m
+
+
+@pytest.fixture
+def study_inputs(tmp_path):
+    """A two-clip robot-preset data set and three methods' batch outputs."""
+    root = tmp_path / "data"
+    clips = ["c0", "c1"]
+    (root).mkdir()
+    (root / "dataset.json").write_text(json.dumps({"name": "tiny", "fps": 30.0, "preset": "robot",
+                                                   "splits": {"test": clips}}))
+    t = np.arange(int(16000 * FRAMES / 30)) / 16000
+    for clip in clips:
+        folder = root / "test" / clip
+        folder.mkdir(parents=True)
+        save_wav(folder / "speaker.wav", 0.2 * np.sin(2 * np.pi * 200 * t), 16000)
+        save_motion_npz(folder / "speaker.npz", neutral_motion(FRAMES))
+        save_motion_npz(folder / "listener.npz", neutral_motion(FRAMES))
+    methods = {}
+    for kind in ("jaw", "blink", "yaw"):
+        for clip in clips:
+            save_motion_npz(tmp_path / kind / "test" / f"{clip}.npz", _pose(kind))
+        methods[kind] = tmp_path / kind
+    return root, methods
+
+
+def test_made_videos_match_the_key(tmp_path, study_inputs):
+    root, methods = study_inputs
+    out = tmp_path / "study"
+    args = ["study", "make", "--data", str(root), "--split", "test", "--clips", "2", "--out", str(out),
+            "--size", f"{PANEL[0]}x{PANEL[1]}", "--seed", "3", "--methods"] + [f"{k}={v}" for k, v in methods.items()]
+    assert main(args) == 0
+    key_path = tmp_path / "study.key.json"
+    assert key_path.is_file() and not list(out.rglob("*key*"))  # the key is kept apart
+    key = study.load_key(key_path)
+    assert sorted(key["clips"]) == ["clip01", "clip02"]
+    with open(out / study.SHEET_FILE) as f:
+        sheet = list(csv.DictReader(f))
+    assert [(r["clip"], r["panel"]) for r in sheet] == [(c, p) for c in key["clips"] for p in "ABC"]
+    assert "naturalness" in (out / study.INSTRUCTIONS_FILE).read_text()
+
+    # Reference render of each method alone; every panel of every study video is closest to its key method.
+    from tests.test_render_cli import audio_streams, read_video
+
+    reference = {}
+    for kind, folder in methods.items():
+        render_panels([_pose(kind)], ["A"], tmp_path / f"ref_{kind}.mp4", size=PANEL)
+        reference[kind] = read_video(tmp_path / f"ref_{kind}.mp4")[1][-1].astype(float)
+    for clip, entry in key["clips"].items():
+        video = out / entry["video"]
+        _, frames = read_video(video)
+        assert frames.shape[0] == FRAMES and frames.shape[2] == 3 * PANEL[0] and len(audio_streams(video)) == 1
+        last = frames[-1].astype(float)
+        for i, (panel, method) in enumerate(entry["panels"].items()):
+            crop = last[:, i * PANEL[0]:(i + 1) * PANEL[0]]
+            crop_face, ref_face = crop[-PANEL[1]:], {k: r[-PANEL[1]:] for k, r in reference.items()}
+            errors = {k: np.abs(crop_face - r).mean() for k, r in ref_face.items()}
+            assert min(errors, key=errors.get) == method, (clip, panel, errors)
+
+    # A filled-in sheet analyses; re-making over the folder is refused without --overwrite.
+    assert main(args) == 2
+
+
+def test_make_refuses_bad_input(tmp_path, study_inputs):
+    root, methods = study_inputs
+    base = ["study", "make", "--data", str(root), "--split", "test", "--out", str(tmp_path / "s"), "--size", "64x64"]
+    with pytest.raises(InputError, match="only 2 clip"):
+        study.make_study(root, "test", methods, clips=5, out=tmp_path / "s")
+    with pytest.raises(InputError, match="kept apart"):
+        study.make_study(root, "test", methods, clips=1, out=tmp_path / "s", key_path=tmp_path / "s" / "key.json")
+    with pytest.raises(InputError, match="no split 'val'"):
+        study.make_study(root, "val", methods, clips=1, out=tmp_path / "s")
+    assert main(base + ["--clips", "1", "--methods", str(tmp_path / "nowhere"), "--truth"]) == 2
+    assert not (tmp_path / "s").exists() and not (tmp_path / "s.key.json").exists()

@@ -5,7 +5,7 @@ Usage:
     realm-sim demo --audio talk.wav --out runs/talk --seed 3 [--no-video] [--rerun] [--overwrite]
 
 Writes the run folder: motion.npz (REALM's listener motion), commands.npz, tracking.csv, summary.json,
-speaker.wav, timings.json, video.mp4 (the front camera with the speaker's audio and a strip: waveform,
+timings.json, video.mp4 (the front camera with the speaker's audio and a strip: waveform,
 gate, key channels commanded vs achieved, time cursor) and, with --rerun, recording.rrd.
 """
 
