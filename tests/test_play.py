@@ -127,7 +127,8 @@ def _motion_npz(path, frames=60, fps=30.0):
     t = np.arange(frames) / fps
     blend = np.zeros((frames, 52))
     blink = np.abs(t - 1.5) < 0.145
-    blend[blink, constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")] = 0.5 + 0.5 * np.cos(np.pi * (t[blink] - 1.5) / 0.145)
+    eye = constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")
+    blend[blink, eye] = 0.5 + 0.5 * np.cos(np.pi * (t[blink] - 1.5) / 0.145)
     head = np.zeros((frames, 3))
     head[:, 0] = 0.1 * np.sin(np.pi * np.clip(t - 1.0, 0, 1)) ** 2
     np.savez(path, blendshapes=blend, head=head, fps=np.float64(fps), names=np.array(constants.ARKIT_BLENDSHAPES))

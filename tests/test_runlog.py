@@ -179,7 +179,8 @@ def test_summary_counts_violations_from_the_file_read_back(tmp_path):
     (lambda a: a["commands"].__setitem__((7, 3), np.nan), r"tick 7, channel brow_inner_right: command is not finite"),
     (lambda a: a["channels"].__setitem__(2, "brow_middle"), r"unknown channel 'brow_middle'"),
     (lambda a: a.update(rate_hz=np.float64(100.0)), r"rate_hz = 100.0 Hz, but the spec's servo rate is 300"),
-    (lambda a: a["commands"].__setitem__((4, 0), 1.0 + 1e-6), r"tick 4, channel jaw_pitch: command 1.000001 is outside"),
+    (lambda a: a["commands"].__setitem__((4, 0), 1.0 + 1e-6),
+     r"tick 4, channel jaw_pitch: command 1.000001 is outside"),
 ])
 def test_bad_command_file_names_tick_and_channel(tmp_path, change, message):
     arrays = {"channels": np.array(SPEC.names, dtype="U32"), "commands": _at_rest(10), "rate_hz": np.float64(RATE)}
