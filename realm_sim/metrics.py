@@ -47,34 +47,39 @@ def gaussian(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return frames.mean(axis=0), np.atleast_2d(np.cov(frames, rowvar=False))
 
 
-def _sqrtm_real(product: np.ndarray) -> np.ndarray | None:
-    """Real part of sqrtm(product) if finite and nearly real; None if not finite; FrechetError if complex."""
+def _sqrtm_real(product: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """(real part of sqrtm(product), "") when finite and nearly real, else (None, why not)."""
     with warnings.catch_warnings():  # singular covariances are common; the rule below judges the result
         warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
         root = scipy.linalg.sqrtm(product)
     if not np.all(np.isfinite(root)):
-        return None
+        return None, "is not finite"
     if np.iscomplexobj(root):
         largest_imag = float(np.max(np.abs(root.imag)))
         largest_real = float(np.max(np.abs(root.real)))
         if largest_imag > 0 and not largest_imag < IMAGINARY_TOLERANCE * largest_real:
-            raise FrechetError(f"Fréchet distance: square root of the covariance product has an imaginary part "
-                               f"{largest_imag:.3g} against a real part {largest_real:.3g}")
+            return None, f"has an imaginary part {largest_imag:.3g} against a real part {largest_real:.3g}"
         root = root.real
-    return root
+    return root, ""
 
 
 def frechet_distance(mu_p: np.ndarray, sigma_p: np.ndarray, mu_g: np.ndarray, sigma_g: np.ndarray) -> float:
-    """|μ_P − μ_G|² + tr(Σ_P + Σ_G − 2 (Σ_P Σ_G)^½), with metrics.md's square-root rule."""
+    """|μ_P − μ_G|² + tr(Σ_P + Σ_G − 2 (Σ_P Σ_G)^½), with metrics.md's square-root rule.
+
+    The square root is kept when finite and its largest imaginary component is below 1e-3 of its
+    largest real one (the real part is used). Otherwise 1e-6·I is added to both covariances and the
+    root is taken again (the authors' code retries so on a non-finite root; we also retry on a
+    too-complex one, which near-singular covariances give by rounding); if that fails too, FrechetError.
+    """
     mu_p, mu_g = np.atleast_1d(mu_p), np.atleast_1d(mu_g)
     sigma_p, sigma_g = np.atleast_2d(sigma_p), np.atleast_2d(sigma_g)
-    root = _sqrtm_real(sigma_p @ sigma_g)
+    root, why = _sqrtm_real(sigma_p @ sigma_g)
     if root is None:
         offset = REGULARISATION * np.eye(sigma_p.shape[0])
         sigma_p, sigma_g = sigma_p + offset, sigma_g + offset
-        root = _sqrtm_real(sigma_p @ sigma_g)
+        root, why = _sqrtm_real(sigma_p @ sigma_g)
         if root is None:
-            raise FrechetError("Fréchet distance: square root of the covariance product is not finite, "
+            raise FrechetError(f"Fréchet distance: the square root of the covariance product {why}, "
                                f"even after adding {REGULARISATION:g}·I to both covariances")
     diff = mu_p - mu_g
     return float(diff @ diff + np.trace(sigma_p) + np.trace(sigma_g) - 2.0 * np.trace(root))

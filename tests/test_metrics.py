@@ -58,10 +58,16 @@ def test_fd_retries_with_regularisation_when_root_not_finite(monkeypatch):
     assert value == pytest.approx(0.0, abs=1e-12)
 
 
-def test_fd_refuses_a_complex_square_root(monkeypatch):
-    monkeypatch.setattr(scipy.linalg, "sqrtm", lambda a: np.eye(len(a)) * (1 + 0.5j))
-    with pytest.raises(metrics.FrechetError, match="imaginary"):
+def test_fd_regularises_then_refuses_a_complex_square_root(monkeypatch):
+    calls = []
+
+    def complex_root(a):
+        calls.append(a.copy())
+        return np.eye(len(a)) * (1 + 0.5j)
+    monkeypatch.setattr(scipy.linalg, "sqrtm", complex_root)
+    with pytest.raises(metrics.FrechetError, match="imaginary part 0.5.*after adding"):
         metrics.frechet_distance(np.zeros(2), np.eye(2), np.zeros(2), np.eye(2))
+    assert len(calls) == 2 and np.allclose(calls[1], (1 + 1e-6) ** 2 * np.eye(2))
     # a tiny imaginary part (below 1e-3 of the real part) is dropped
     monkeypatch.setattr(scipy.linalg, "sqrtm", lambda a: np.eye(len(a)) * (1 + 1e-6j))
     assert metrics.frechet_distance(np.zeros(2), np.eye(2), np.zeros(2), np.eye(2)) == pytest.approx(0.0)
