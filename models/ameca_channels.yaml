@@ -49,9 +49,9 @@ channels:
   - {name: head_roll, unit: rad, q_min: -0.3, q_max: 0.3, q0: 0.0,
      v_max: 2.36, a_max: 29.6, j_max: 372, actuators: [neck_roll], joint: {scale: 1.0, offset: 0.0}}
   - {name: lip_corner_raise_left, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.47,
-     v_max: 7.18, a_max: 155, j_max: 3370, actuators: [lip_corner_left], joint: {scale: 0.010, offset: -0.0047}}
+     v_max: 7.18, a_max: 155, j_max: 3370, actuators: [lip_corner_left], joint: {scale: 0.016, offset: -0.00752}}
   - {name: lip_corner_raise_right, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.47,
-     v_max: 7.18, a_max: 155, j_max: 3370, actuators: [lip_corner_right], joint: {scale: 0.010, offset: -0.0047}}
+     v_max: 7.18, a_max: 155, j_max: 3370, actuators: [lip_corner_right], joint: {scale: 0.016, offset: -0.00752}}
   - {name: lip_top_raise_left, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.3,
      v_max: 9.48, a_max: 205, j_max: 4450, actuators: [lip_top_left], joint: {scale: 0.006, offset: -0.0018}}
   - {name: lip_top_raise_right, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.3,

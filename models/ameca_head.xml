@@ -215,12 +215,12 @@ joint is at 0, so the home keyframe is all zeros. Gains: docs/twin.md.
         </body>
         <body name="lip_corner_left" pos="0.080 0.026 0.080">
           <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-          <joint name="lip_corner_left" class="slide" axis="0 0.45 0.89" range="-0.005 0.0056"/>
+          <joint name="lip_corner_left" class="slide" axis="0 0.5 0.866" range="-0.008 0.009"/>
           <geom name="lip_corner_left" class="lip" fromto="0.004 -0.006 0.002 -0.002 0.003 0.001"/>
         </body>
         <body name="lip_corner_right" pos="0.080 -0.026 0.080">
           <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-          <joint name="lip_corner_right" class="slide" axis="0 -0.45 0.89" range="-0.005 0.0056"/>
+          <joint name="lip_corner_right" class="slide" axis="0 -0.5 0.866" range="-0.008 0.009"/>
           <geom name="lip_corner_right" class="lip" fromto="0.004 0.006 0.002 -0.002 -0.003 0.001"/>
         </body>
       </body>
@@ -250,8 +250,8 @@ joint is at 0, so the home keyframe is all zeros. Gains: docs/twin.md.
     <position name="neck_pitch" joint="neck_pitch" class="neck" ctrlrange="-0.5 0.3"/>
     <position name="neck_yaw" joint="neck_yaw" class="neck" ctrlrange="-0.5 0.5"/>
     <position name="neck_roll" joint="neck_roll" class="neck" ctrlrange="-0.3 0.3"/>
-    <position name="lip_corner_left" joint="lip_corner_left" class="slide" ctrlrange="-0.0047 0.0053"/>
-    <position name="lip_corner_right" joint="lip_corner_right" class="slide" ctrlrange="-0.0047 0.0053"/>
+    <position name="lip_corner_left" joint="lip_corner_left" class="slide" ctrlrange="-0.00752 0.00848"/>
+    <position name="lip_corner_right" joint="lip_corner_right" class="slide" ctrlrange="-0.00752 0.00848"/>
     <position name="lip_top_left" joint="lip_top_left" class="slide" ctrlrange="-0.0018 0.0042"/>
     <position name="lip_top_right" joint="lip_top_right" class="slide" ctrlrange="-0.0018 0.0042"/>
     <position name="lip_top_mid" joint="lip_top_mid" class="slide" ctrlrange="-0.0018 0.0042"/>

@@ -27,8 +27,8 @@ the image. -->
     <light name="fill" pos="0.6 -0.8 1.6" dir="-0.6 0.8 -0.1" directional="true" castshadow="false"
            diffuse="0.18 0.19 0.22" specular="0 0 0"/>
     <geom name="floor" size="1.5 1.5 0.05" type="plane" material="floor" group="2" contype="0" conaffinity="0"/>
-    <camera name="front" pos="0.52 0 1.55" xyaxes="0 1 0 0 0 1" fovy="27"/>
-    <camera name="three_quarter" pos="0.4260 0.2983 1.56" xyaxes="-0.5736 0.8192 0 0 0 1" fovy="32"/>
+    <camera name="front" pos="0.52 0 1.54" xyaxes="0 1 0 0 0 1" fovy="30"/>
+    <camera name="three_quarter" pos="0.3604 0.2524 1.54" xyaxes="-0.5736 0.8192 0 0 0 1" fovy="36"/>
     <camera name="side" pos="0 0.55 1.54" xyaxes="-1 0 0 0 0 1" fovy="34"/>
   </worldbody>
 </mujoco>

@@ -80,6 +80,7 @@ if TYPE_CHECKING:
     from realm_sim.twin import Twin
 
 EYES = ("left", "right")
+_OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing arrays to the enum is per element
 # Geoms that make up each eyeball (sclera, iris, pupil), by name suffix.
 _EYE_GEOMS = {side: (f"sclera_{side}", f"iris_{side}", f"pupil_{side}") for side in EYES}
 
@@ -138,7 +139,7 @@ class FaceRenderer:
     def visible_eye_pixels(self) -> dict[str, int]:
         """Per eye ("left", "right": the robot's), the count of visible sclera/iris/pupil pixels."""
         seg = self.segmentation()
-        geom = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
+        geom = np.where(seg[..., 1] == _OBJ_GEOM, seg[..., 0], -1)
         counts = np.bincount(self._eye_label[geom].ravel(), minlength=3)
         return {side: int(counts[label]) for label, side in enumerate(EYES, start=1)}
 

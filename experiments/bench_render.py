@@ -1,0 +1,101 @@
+"""Benchmark headless rendering: raw mujoco.Renderer fps and the full render + H.264 encode loop.
+
+Usage:
+    python experiments/bench_render.py [--frames 300] [--size 640x480] [--camera front]
+
+The encode loop is what a run's video costs: per frame, the twin is stepped one 30 fps frame
+(a nod and blinks keep the image changing), rendered through FaceRenderer and sent to VideoWriter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from realm_sim.render import FaceRenderer, VideoWriter, gl_backend  # first: chooses MUJOCO_GL
+from realm_sim.twin import Twin
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _motion(twin: Twin, frame: int, fps: float) -> np.ndarray:
+    spec, t = twin.spec, frame / fps
+    u = spec.vector("q0")
+    u[spec.index("head_pitch")] = 0.15 * np.sin(2 * np.pi * 2.0 * t)
+    u[spec.index("head_yaw")] = 0.3 * np.sin(2 * np.pi * 0.25 * t)
+    closing = (t % 2.0) < 0.29
+    for side in ("left", "right"):
+        u[spec.index(f"eyelid_upper_{side}")] = -1.0 if closing else 1.0
+    return u
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--size", default="640x480")
+    parser.add_argument("--camera", default="front")
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    args = parser.parse_args()
+    width, height = (int(v) for v in args.size.split("x"))
+    twin = Twin()
+    fps = twin.spec.timing.fps
+    steps = round(twin.spec.timing.physics_hz / fps)
+
+    # Raw mujoco.Renderer: update_scene + render of a fixed pose.
+    raw = mujoco.Renderer(twin.model, height, width)
+    raw.update_scene(twin.data, camera=args.camera)
+    raw.render()
+    start = time.perf_counter()
+    for _ in range(args.frames):
+        raw.update_scene(twin.data, camera=args.camera)
+        raw.render()
+    raw_fps = args.frames / (time.perf_counter() - start)
+    raw.close()
+
+    # Full loop: physics for one frame, FaceRenderer, H.264 encode.
+    with tempfile.TemporaryDirectory() as tmp, FaceRenderer(twin, args.camera, width, height) as renderer:
+        twin.reset()
+        start = time.perf_counter()
+        with VideoWriter(Path(tmp) / "bench.mp4", fps, width, height) as video:
+            for frame in range(args.frames):
+                twin.set_command(_motion(twin, frame, fps))
+                twin.step(steps)
+                video.write(renderer.render())
+        encode_fps = args.frames / (time.perf_counter() - start)
+        size_kb = (Path(tmp) / "bench.mp4").stat().st_size / 1024
+
+        start = time.perf_counter()
+        for _ in range(args.frames // 3):
+            renderer.visible_eye_pixels()
+        seg_fps = (args.frames // 3) / (time.perf_counter() - start)
+
+    result = {
+        "size": f"{width}x{height}", "camera": args.camera, "frames": args.frames,
+        "raw_renderer_fps": round(raw_fps, 1), "render_encode_fps": round(encode_fps, 1),
+        "segmentation_fps": round(seg_fps, 1), "video_kb": round(size_kb, 1),
+        "gl_backend": gl_backend(), "cpu": _cpu(), "cores": os.cpu_count(),
+        "mujoco": mujoco.__version__,
+    }
+    print(json.dumps(result, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
