@@ -7,8 +7,9 @@ Drives the twin with a smooth stream that moves every channel (a few slow sinuso
 inside its range), `--seconds` of servo ticks, and times (a) `simulate` (servo loop at the spec's
 servo rate, physics, and the in-memory log of command, achieved and force) and (b) the same plus
 writing the run folder (commands.npz, tracking.csv, summary.json with its metrics). Real-time factor
-= simulated seconds / wall seconds; the median over repeats is reported, with the best and the
-machine's load average (a shared machine slows it). One thread (MuJoCo steps single-threaded,
+= simulated seconds / wall seconds; the median over repeats is reported, with the best, the
+machine's load average (a shared machine slows it) and the factor by this process's CPU time
+(simulated seconds / CPU seconds, less sensitive to other processes). One thread (MuJoCo steps single-threaded,
 OMP_NUM_THREADS=1); torch is never imported.
 """
 
@@ -66,12 +67,13 @@ def main() -> int:
     spec = twin.spec
     command = moving_stream(spec, args.seconds)
     simulate(twin, command[: int(spec.timing.servo_hz)])  # warm-up
-    loop_s, folder_s = [], []
+    loop_s, loop_cpu_s, folder_s = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             result = simulate(twin, command)
             loop_s.append(time.perf_counter() - start)
+            loop_cpu_s.append(time.process_time() - start_cpu)
             start = time.perf_counter()
             with output_folder(Path(tmp) / f"run{i}") as folder:
                 runlog.write_run(folder, result, spec, fps=spec.timing.fps, force_limit=twin.force_limit())
@@ -84,6 +86,7 @@ def main() -> int:
         "physics_hz": spec.timing.physics_hz,
         "rtf_simulate_median": args.seconds / float(np.median(loop_s)),
         "rtf_simulate_best": args.seconds / min(loop_s),
+        "rtf_simulate_cpu_time_median": args.seconds / float(np.median(loop_cpu_s)),
         "rtf_with_run_folder_median": args.seconds / float(np.median(folder_s)),
         "rtf_with_run_folder_best": args.seconds / min(folder_s),
         "us_per_tick_median": 1e6 * float(np.median(loop_s)) / len(command),
