@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from realm_sim import audio, constants
+from realm_sim import audio
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, load_motion_npz
 

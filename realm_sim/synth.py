@@ -27,7 +27,7 @@ import numpy as np
 import scipy.signal
 
 from realm_sim import audio, constants
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import atomic_path, output_folder
 from realm_sim.errors import InputError
 
 GENERATOR_VERSION = 1
@@ -483,8 +483,8 @@ def summarize(truths: dict[str, list[dict]], config: SynthConfig) -> dict:
     for t in all_t:
         for r in t["reactions"]:
             lags[str(r["lag_frames"])] = lags.get(str(r["lag_frames"]), 0) + 1
-    count = lambda key, field: {k: sum(1 for t in all_t for e in t[key] if e["type"] == k)  # noqa: E731
-                                for k in sorted({e["type"] for t in all_t for e in t[key]})}
+    count = lambda key: {k: sum(1 for t in all_t for e in t[key] if e["type"] == k)  # noqa: E731
+                         for k in sorted({e["type"] for t in all_t for e in t[key]})}
     return {
         "clips": len(all_t), "hours": round(seconds / 3600.0, 4),
         "splits": {s: {"clips": len(ts), "hours": round(sum(t["duration_s"] for t in ts) / 3600.0, 4),
@@ -493,7 +493,7 @@ def summarize(truths: dict[str, list[dict]], config: SynthConfig) -> dict:
         "blink_rate_bpm": round(60.0 * len(blinks) / seconds, 3),
         "blink_duration_ms": round(1000.0 * float(np.mean([b["duration_s"] for b in blinks])), 3) if blinks else None,
         "blinks_tied_to_pauses": sum(1 for b in blinks if b["tied_to_cue"] is not None),
-        "cues": count("cues", "type"), "reactions": count("reactions", "type"),
+        "cues": count("cues"), "reactions": count("reactions"),
         "lag_frames": config.lag_frames,
         "lag_histogram": {k: lags[k] for k in sorted(lags, key=int)},
     }
@@ -501,8 +501,6 @@ def summarize(truths: dict[str, list[dict]], config: SynthConfig) -> dict:
 
 def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool = False, progress=None) -> dict:
     """Write the whole benchmark to `out_dir` (atomically) and return dataset.json's content."""
-    from realm_sim.atomic import output_folder
-
     if not (np.isfinite(config.fps) and config.fps > 0):
         raise InputError(f"--fps must be positive, got {config.fps}")
     lo, hi = config.duration_s
@@ -530,7 +528,7 @@ def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool =
             "name": f"realm-sim synthetic dyadic benchmark (seed {config.seed})", "format": "realm-sim-synth",
             "fps": config.fps, "preset": "robot", "sample_rate_hz": config.sample_rate_hz,
             "splits": splits,
-            "generator": {"version": GENERATOR_VERSION, **{k: v for k, v in asdict(config).items()}},
+            "generator": {"version": GENERATOR_VERSION, **asdict(config)},
             "speakers": [asdict(s) for s in speakers], "listeners": [asdict(x) for x in listeners],
             "summary": summarize(truths, config),
         }
