@@ -3,6 +3,7 @@
 Usage:
     python experiments/bench_render.py [--frames 300] [--size 640x480] [--camera front]
 
+Also times one servo tick of the bare twin (set_command, step, achieved, actuator_force).
 The encode loop is what a run's video costs: per frame, the twin is stepped one 30 fps frame
 (a nod and blinks keep the image changing), rendered through FaceRenderer and sent to VideoWriter.
 """
@@ -85,10 +86,24 @@ def main() -> None:
             renderer.visible_eye_pixels()
         seg_fps = (args.frames // 3) / (time.perf_counter() - start)
 
+    # Twin per servo tick (no rendering): set_command, the physics steps of one tick, read-back.
+    ticks = 6000
+    per_tick = twin.spec.timing.steps_per_tick
+    u = twin.spec.vector("q0")
+    twin.reset()
+    start = time.perf_counter()
+    for _ in range(ticks):
+        twin.set_command(u)
+        twin.step(per_tick)
+        twin.achieved()
+        twin.actuator_force()
+    tick_us = (time.perf_counter() - start) / ticks * 1e6
+
     result = {
         "size": f"{width}x{height}", "camera": args.camera, "frames": args.frames,
         "raw_renderer_fps": round(raw_fps, 1), "render_encode_fps": round(encode_fps, 1),
         "segmentation_fps": round(seg_fps, 1), "video_kb": round(size_kb, 1),
+        "twin_tick_us": round(tick_us, 1), "twin_only_realtime_factor": round(1e6 / tick_us / twin.spec.timing.servo_hz, 1),
         "gl_backend": gl_backend(), "cpu": _cpu(), "cores": os.cpu_count(),
         "mujoco": mujoco.__version__,
     }

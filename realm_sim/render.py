@@ -156,12 +156,16 @@ class FaceRenderer:
 class VideoWriter:
     """H.264 (yuv420p) MP4 through imageio-ffmpeg's bundled ffmpeg, with an optional WAV track.
 
+    `quality` is imageio-ffmpeg's 1..10 scale (6 = x264 CRF 20); the veryfast preset keeps the
+    encoder from competing with software rendering for the CPU. With audio, the file ends with the
+    shorter of the two streams.
+
     Written to a temporary file beside `path` and renamed on `close()`; an exception inside a
     `with` block leaves no file behind.
     """
 
     def __init__(self, path: str | os.PathLike, fps: float, width: int, height: int,
-                 audio: str | os.PathLike | None = None, quality: float = 7.0):
+                 audio: str | os.PathLike | None = None, quality: float = 6.0):
         import imageio_ffmpeg
 
         self.path = Path(path)
@@ -178,8 +182,8 @@ class VideoWriter:
             str(tmp), self.size, fps=fps, codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
             quality=quality, macro_block_size=2, ffmpeg_log_level="error",
             audio_path=None if audio is None else str(audio), audio_codec="aac",
-            output_params=["-movflags", "+faststart", "-shortest"] if audio is not None
-            else ["-movflags", "+faststart"])
+            output_params=["-preset", "veryfast", "-movflags", "+faststart"]
+            + (["-shortest"] if audio is not None else []))
         self._writer.send(None)
         self.frames = 0
 
