@@ -32,7 +32,6 @@ RECORDING_FILE = "recording.rrd"
 TIMINGS_FILE = "timings.json"
 EXAMPLE_SPEECH = constants.ASSETS_DIR / "example_speech.wav"
 FACE_SIZE = (640, 480)  # demo face panel, pixels (W, H)
-STRIP_HEIGHT = 240  # demo strip under the face, pixels
 PANEL_SIZE = (320, 320)  # one panel of a side-by-side render
 
 
@@ -52,14 +51,16 @@ class Stages:
     """Wall time per stage, in seconds, in the order run."""
 
     seconds: dict[str, float] = field(default_factory=dict)
+    cpu_seconds: dict[str, float] = field(default_factory=dict)  # this process's CPU time (all threads)
 
     @contextmanager
     def time(self, name: str):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
             self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+            self.cpu_seconds[name] = self.cpu_seconds.get(name, 0.0) + time.process_time() - cpu
 
     @property
     def total_s(self) -> float:
@@ -110,7 +111,8 @@ def write_audio_track(path: Path, samples: np.ndarray, sample_rate_hz: int, fram
 
 
 def key_traces(spec, command: np.ndarray, rate_hz: float, names=None):
-    """Strip traces of the key channels: commanded stream at the servo rate, drawn over [q_min, q_max]."""
+    """Strip traces of the key channels: the commanded stream at the servo rate, each scaled to its own
+    range of motion (within [q_min, q_max])."""
     from realm_sim.strip import KEY_CHANNELS, Trace
 
     time_s = np.arange(command.shape[0]) / rate_hz
@@ -118,7 +120,11 @@ def key_traces(spec, command: np.ndarray, rate_hz: float, names=None):
     for name in names or KEY_CHANNELS:
         if name in spec.names:
             channel = spec[name]
-            traces.append(Trace(name, time_s, command[:, spec.index(name)], channel.q_min, channel.q_max))
+            u = command[:, spec.index(name)]
+            # Zoom on what moves (with the neutral in view), but never closer than 5% of the span.
+            lo, hi = min(u.min(), channel.q0), max(u.max(), channel.q0)
+            pad = max(0.1 * (hi - lo), 0.025 * channel.span)
+            traces.append(Trace(name, time_s, u, max(channel.q_min, lo - pad), min(channel.q_max, hi + pad)))
     return traces
 
 
@@ -135,9 +141,9 @@ class DemoResult:
 def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "runs/demo", *,
              checkpoint: str | os.PathLike | None = None, seed: int = 0, spec_path=None, rules_path=None,
              video: bool = True, rerun: bool = False, overwrite: bool = False, size: tuple[int, int] = FACE_SIZE,
-             strip_height: int = STRIP_HEIGHT, camera: str = "front", progress: bool = True) -> DemoResult:
-    """Speech (WAV; default: the bundled example) to a run folder with motion, commands, tracking,
-    summary, the speaker's audio and (by default) a video with the strip under the face."""
+             camera: str = "front", progress: bool = True) -> DemoResult:
+    """Speech (WAV; default: the bundled example) to a run folder with motion, commands, tracking and
+    summary and (by default) a video: the face, and under it a strip half the face's height."""
     from realm_sim.render import FaceRenderer, VideoWriter  # first: it picks the GL backend before mujoco loads
 
     from realm_sim.audio import audio_features, load_wav
@@ -150,6 +156,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
 
     stages = Stages()
     out = Path(out)
+    strip_height = 2 * max(8, round(size[1] / 4))
     audio_path = Path(audio) if audio is not None else EXAMPLE_SPEECH
     # Every input first: a bad file fails here, in a second, not after minutes of work.
     with stages.time("load"):
@@ -219,7 +226,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             with atomic_path(tmp / TIMINGS_FILE) as t:
                 t.write_text(json.dumps({"audio": str(audio_path), "seed": seed,
                                          "checkpoint": str(getattr(policy, "source", checkpoint)),
-                                         "stages_s": stages.seconds}, indent=2) + "\n")
+                                         "stages_s": stages.seconds, "stages_cpu_s": stages.cpu_seconds}, indent=2) + "\n")
     for name in ("motion", "commands", "tracking", "summary"):
         files[name] = out / {"motion": "motion.npz", "commands": "commands.npz", "tracking": "tracking.csv",
                              "summary": "summary.json"}[name]
@@ -228,9 +235,23 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
                       stages=stages, files=files)
 
 
+@contextmanager
+def torch_threads(n: int):
+    """Run torch with `n` intra-op threads inside the block. Batch-1 window-by-window generation is many
+    small operations: on a busy 2-core machine one thread was 40x faster than two (docs/BENCHMARKS.md)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _generate(policy, features: np.ndarray, fps: float, seed: int, progress: bool) -> FaceMotion:
     """One clip from the policy, with a one-step progress bar (generation runs as one call)."""
-    with tqdm(total=features.shape[0], unit="frame", desc="generate", disable=not progress) as bar:
+    with tqdm(total=features.shape[0], unit="frame", desc="generate", disable=not progress) as bar, torch_threads(1):
         motion = policy.generate(features, fps, history=None, seed=seed)
         bar.update(features.shape[0])
     if not motion.is_robot_preset:
@@ -256,6 +277,27 @@ def format_summary(result: DemoResult) -> str:
     lines.append("wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.seconds.items())
                  + f"; total {result.stages.total_s:.1f} s")
     return "\n".join(lines)
+
+
+def read_video(path: str | os.PathLike) -> tuple[dict, np.ndarray]:
+    """(ffmpeg's metadata, frames T x H x W x 3 uint8) of a video, decoded by imageio-ffmpeg."""
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    return meta, np.stack([np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in gen])
+
+
+def video_streams(path: str | os.PathLike) -> list[str]:
+    """The stream lines ffmpeg reports for a media file (e.g. 'Stream #0:1...: Audio: aac ...')."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)],
+                           capture_output=True, text=True)
+    return [line.strip() for line in probe.stderr.splitlines() if line.strip().startswith("Stream #")]
 
 
 def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str | os.PathLike, *,

@@ -2,34 +2,21 @@
 
 from __future__ import annotations
 
-import subprocess
-
-import imageio_ffmpeg
 import numpy as np
 import pytest
 
 from realm_sim import constants
 from realm_sim.audio import save_wav
 from realm_sim.cli import main
+from realm_sim.demo import read_video, video_streams
 from realm_sim.motion import neutral_motion, save_motion_npz
 
 PANEL = (96, 96)
 FRAMES = 40
 
 
-def read_video(path):
-    """(metadata, frames T x H x W x 3) of an MP4, decoded by imageio-ffmpeg's ffmpeg."""
-    gen = imageio_ffmpeg.read_frames(str(path))
-    meta = next(gen)
-    w, h = meta["size"]
-    return meta, np.stack([np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in gen])
-
-
 def audio_streams(path) -> list[str]:
-    """The audio stream lines that ffmpeg reports for `path`."""
-    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)],
-                           capture_output=True, text=True)
-    return [line for line in probe.stderr.splitlines() if "Stream #" in line and "Audio:" in line]
+    return [s for s in video_streams(path) if "Audio:" in s]
 
 
 @pytest.fixture

@@ -115,7 +115,7 @@ def test_duplicate_rating_and_missing_column_and_cli_exit_code(tmp_path, capsys)
 
 from realm_sim import constants  # noqa: E402
 from realm_sim.audio import save_wav  # noqa: E402
-from realm_sim.demo import render_panels  # noqa: E402
+from realm_sim.demo import read_video, render_panels, video_streams  # noqa: E402
 from realm_sim.motion import neutral_motion, save_motion_npz  # noqa: E402
 
 FRAMES, NEUTRAL, PANEL = 48, 30, (64, 64)
@@ -175,8 +175,6 @@ def test_made_videos_match_the_key(tmp_path, study_inputs):
     assert "naturalness" in (out / study.INSTRUCTIONS_FILE).read_text()
 
     # Reference render of each method alone; every panel of every study video is closest to its key method.
-    from tests.test_render_cli import audio_streams, read_video
-
     reference = {}
     for kind, folder in methods.items():
         render_panels([_pose(kind)], ["A"], tmp_path / f"ref_{kind}.mp4", size=PANEL)
@@ -184,7 +182,7 @@ def test_made_videos_match_the_key(tmp_path, study_inputs):
     for clip, entry in key["clips"].items():
         video = out / entry["video"]
         _, frames = read_video(video)
-        assert frames.shape[0] == FRAMES and frames.shape[2] == 3 * PANEL[0] and len(audio_streams(video)) == 1
+        assert frames.shape[0] == FRAMES and frames.shape[2] == 3 * PANEL[0] and sum('Audio:' in s for s in video_streams(video)) == 1
         last = frames[-1].astype(float)
         for i, (panel, method) in enumerate(entry["panels"].items()):
             crop = last[:, i * PANEL[0]:(i + 1) * PANEL[0]]
