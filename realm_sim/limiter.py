@@ -13,9 +13,10 @@ Ruckig's free edition ignores position limits, so the limiter keeps the command 
      point out of the range at a bound;
   2. near a bound, a target whose one-frame coast plus a jerk-limited stop would leave the range
      loses its acceleration and has its velocity capped (`safe_state`);
-  3. each frame's commands are checked; a channel that would leave the range (momentum carrying it
-     past a target near a bound) has the frame re-run from its start, told to stop short of its
-     target (Ruckig's own `position_extrema` can miss such an overshoot, so the ticks are checked);
+  3. each frame's commands, and the stop that the frame's final state still needs, are checked; a
+     channel that would leave the range (momentum carrying it past a target near a bound) has the
+     frame re-run from its start, told to stop short of its target (Ruckig's own `position_extrema`
+     can miss such an overshoot, so the ticks are checked);
   4. a final clip guards the output and counts how often it acted (`guard_count`); the property
      tests show it never acts (tests/test_limiter.py).
 Ruckig results other than Working/Finished raise `InputError`.
@@ -51,6 +52,16 @@ def braking_distance(speed: np.ndarray, a_max: np.ndarray, j_max: np.ndarray) ->
     """Distance of a jerk-limited stop from `speed` at zero acceleration."""
     v = np.abs(speed)
     return np.where(v <= a_max ** 2 / j_max, v * np.sqrt(v / j_max), 0.5 * v * (v / a_max + a_max / j_max))
+
+
+def stopping_distance(velocity: np.ndarray, acceleration: np.ndarray, a_max: np.ndarray,
+                      j_max: np.ndarray) -> np.ndarray:
+    """Signed distance (an upper bound) a jerk-limited stop from (velocity, acceleration) travels."""
+    v, a = np.asarray(velocity, float), np.asarray(acceleration, float)
+    pushing = np.where(a * v > 0, np.abs(a), 0.0)  # acceleration still speeding the motion up
+    t1 = pushing / j_max
+    ramp = np.abs(v) * t1 + pushing * t1 ** 2 / 2
+    return np.sign(v) * (ramp + braking_distance(np.abs(v) + pushing ** 2 / (2 * j_max), a_max, j_max))
 
 
 def braking_velocity(distance: np.ndarray, a_max: np.ndarray, j_max: np.ndarray) -> np.ndarray:
@@ -101,11 +112,12 @@ class Limiter:
         """Velocity and acceleration for a target at `position` such that coasting one frame with them and
         then stopping (a_max, j_max) stays inside the range; also within Ruckig's kinematic limits.
         Elementwise over the last axis (C), so it serves one frame or a whole clip (T x C)."""
+        v_max = self.v_max * (1 - 1e-6)  # a hair inside, so rounding never puts a target over a limit
         a = np.clip(acceleration, -self.a_max, self.a_max)
-        v = np.clip(velocity, -self.v_max, self.v_max)
-        # Ruckig needs a reachable target: |v| + a^2 / (2 j) <= v_max when a pushes |v| up.
-        a_room = np.sqrt(2 * self.j_max * np.maximum(self.v_max - np.abs(v), 0.0))
-        a = np.where(a * v > 0, np.clip(a, -a_room, a_room), a)
+        v = np.clip(velocity, -v_max, v_max)
+        # Ruckig needs a target it can reach and leave within v_max: |v| + a^2 / (2 j) <= v_max.
+        a_room = np.sqrt(2 * self.j_max * np.maximum(v_max - np.abs(v), 0.0)) * (1 - 1e-6)
+        a = np.clip(a, -a_room, a_room)
         t = self.frame_s
         v_end = v + a * t
         travel = v * t + 0.5 * a * t * t
@@ -128,6 +140,15 @@ class Limiter:
         v_ahead, a_ahead = self.safe_state(ahead, v_ahead, a_ahead)
         return position, saturated, ahead, v_ahead, a_ahead
 
+    def set_target(self, position: np.ndarray, velocity: np.ndarray,
+                   acceleration: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Streaming, tick by tick: set one frame's target, then call `update()` once per tick.
+        Returns (clamped position, clamp-changed mask). `push` also re-runs a frame that would leave
+        the range; `set_target` + `update` leave that to the final clip of `guard`."""
+        position, saturated, *ruckig_target = self.targets(position, velocity, acceleration)
+        self._set_ruckig_target(*(x.tolist() for x in ruckig_target))
+        return position, saturated
+
     def _set_ruckig_target(self, position, velocity, acceleration) -> None:
         self._input.target_position = list(position)
         self._input.target_velocity = list(velocity)
@@ -136,16 +157,20 @@ class Limiter:
     def run_frame(self, position, velocity, acceleration) -> np.ndarray:
         """Steer Ruckig to one (already safe) target state for one frame's ticks -> unguarded commands.
 
-        If a channel's commands would leave the range (momentum past a target near a bound), the frame
-        is re-run from its start with that channel told to stop short of its target by twice the excess."""
+        A channel whose ticks would leave the range, or whose state at the frame's end could no longer
+        stop inside it, has the frame re-run from its start, told to stop short of its target."""
         self._set_ruckig_target(position, velocity, acceleration)
         start = (list(self._input.current_position), list(self._input.current_velocity),
                  list(self._input.current_acceleration), self._tick)
-        for _ in range(_REPLANS):
+        for attempt in range(_REPLANS):
             block = np.array(self._ticks(self.ticks_per_frame))
-            above, below = block.max(axis=0) - self._hi, self._lo - block.min(axis=0)
+            stop = stopping_distance(np.array(self._input.current_velocity),
+                                     np.array(self._input.current_acceleration), self.a_max, self.j_max)
+            end = np.array(self._input.current_position)
+            above = np.maximum(block.max(axis=0), end + np.maximum(stop, 0)) - self._hi
+            below = self._lo - np.minimum(block.min(axis=0), end + np.minimum(stop, 0))
             outside = (above > 0) | (below > 0)
-            if not outside.any():
+            if not outside.any() or attempt == _REPLANS - 1:
                 break
             target = np.array(self._input.target_position)
             target = np.clip(target - 2 * np.maximum(above, 0) + 2 * np.maximum(below, 0), self.q_min, self.q_max)

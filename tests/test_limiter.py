@@ -1,0 +1,147 @@
+"""Safety stage: clamp + Ruckig keeps every command inside its range and rate limits, for any finite input."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis.extra.numpy import arrays
+
+from realm_sim import grounding, limiter
+from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion
+from realm_sim.spec import load_spec
+
+SPEC = load_spec()
+Q_MIN, Q_MAX, Q0 = SPEC.vector("q_min"), SPEC.vector("q_max"), SPEC.vector("q0")
+V_MAX, A_MAX, J_MAX = SPEC.vector("v_max"), SPEC.vector("a_max"), SPEC.vector("j_max")
+DT = 1.0 / SPEC.timing.servo_hz
+# Stated numerical tolerance for the finite-difference checks: relative 1e-6 of the limit plus the
+# rounding noise of a k-th difference of values of order 1 (1e-12 / dt^k).
+REL = 1e-6
+
+
+def assert_safe(command: np.ndarray, start: np.ndarray = Q0) -> None:
+    """Range, and |Δu|/dt <= v_max, |Δ²u|/dt² <= a_max, |Δ³u|/dt³ <= j_max per tick (rest before tick 0)."""
+    assert np.all(command >= Q_MIN) and np.all(command <= Q_MAX)
+    u = np.vstack([np.tile(start, (3, 1)), command])  # at rest at `start` before the first tick
+    for k, limit in ((1, V_MAX), (2, A_MAX), (3, J_MAX)):
+        rate = np.abs(np.diff(u, n=k, axis=0)) / DT ** k
+        worst = (rate / (limit * (1 + REL) + 1e-12 / DT ** k)).max()
+        assert worst <= 1.0, f"finite-difference derivative {k} exceeds its limit by {worst:.6f}x"
+
+
+finite = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False, allow_infinity=False, width=64)
+unit_heavy = st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.0, 1.0, -5.0, 30.0, 1e4, -1e4]), finite)
+
+
+@st.composite
+def motions(draw, max_frames=36):
+    frames = draw(st.integers(1, max_frames))
+    x = draw(arrays(np.float64, (frames, 52), elements=unit_heavy))
+    head = draw(arrays(np.float64, (frames, 3), elements=st.one_of(st.floats(-0.6, 0.6), finite)))
+    fps = draw(st.sampled_from([30.0, 60.0]))
+    return FaceMotion(x, head, fps)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(motions())
+def test_any_finite_motion_gives_safe_commands(motion):
+    g = grounding.ground(motion, SPEC)
+    assert g.command.shape == (motion.frames * g.ticks_per_frame, len(SPEC))
+    assert np.all(np.isfinite(g.command))
+    assert np.all(g.target >= Q_MIN) and np.all(g.target <= Q_MAX)
+    assert_safe(g.command)
+    assert g.guard_count == 0  # the final clip is a safety net that never had to act
+
+
+@settings(max_examples=25, deadline=None)
+@given(arrays(np.float64, (24, len(SPEC)), elements=finite), arrays(np.float64, (24, len(SPEC)), elements=finite),
+       arrays(np.float64, (24, len(SPEC)), elements=finite))
+def test_limiter_alone_with_wild_target_states(position, velocity, acceleration):
+    command, saturated, guard = limiter.limit(position, velocity, acceleration, SPEC, 30.0)
+    assert_safe(command)
+    assert guard == 0
+    assert np.array_equal(saturated, (position < Q_MIN) | (position > Q_MAX))
+
+
+def test_binding_limiter_lags_target_and_stays_inside():
+    """A square wave between the bounds at 5 Hz is far faster than any limit: the command lags."""
+    frames, fps = 60, 30.0
+    t = np.arange(frames)
+    position = np.where(((t // 3) % 2 == 0)[:, None], Q_MAX, Q_MIN)
+    zeros = np.zeros_like(position)
+    command, _, guard = limiter.limit(position, zeros, zeros, SPEC, fps)
+    target = np.repeat(position, 10, axis=0)
+    assert_safe(command)
+    assert guard == 0
+    gap = np.abs(command - target).max(axis=0)
+    assert np.all(gap > 0.2 * (Q_MAX - Q_MIN))  # never catches a target before it moves again
+    # and the command does move toward each target: it spans a good part of the range somewhere
+    assert np.all(command.max(axis=0) - command.min(axis=0) > 0.05 * (Q_MAX - Q_MIN))
+
+
+def test_channels_are_not_time_synchronised():
+    """With Synchronization.No a small fast move finishes as if it were alone, not with the slowest channel."""
+    i_lid, i_head = SPEC.index("eyelid_upper_left"), SPEC.index("head_yaw")
+    position = np.tile(Q0, (30, 1))
+    position[:, i_lid] = Q0[i_lid] - 0.2  # small fast move
+    zeros = np.zeros_like(position)
+    alone, _, _ = limiter.limit(position, zeros, zeros, SPEC, 30.0)
+    position[:, i_head] = Q_MAX[i_head]  # add a large slow move on another channel
+    both, _, _ = limiter.limit(position, zeros, zeros, SPEC, 30.0)
+    assert np.array_equal(both[:, i_lid], alone[:, i_lid])
+    lid_done = np.argmax(np.abs(both[:, i_lid] - position[0, i_lid]) < 1e-6)
+    head_done = np.argmax(np.abs(both[:, i_head] - position[0, i_head]) < 1e-6)
+    assert 0 < lid_done and head_done > 5 * lid_done
+
+
+def test_streaming_push_equals_offline_limit():
+    rng = np.random.default_rng(3)
+    position = Q0 + rng.normal(0, 0.3, (20, len(SPEC))) * (Q_MAX - Q_MIN)
+    velocity, acceleration = rng.normal(0, 2, position.shape), rng.normal(0, 50, position.shape)
+    offline, saturated, _ = limiter.limit(position, velocity, acceleration, SPEC, 30.0)
+    lim = limiter.Limiter(SPEC, 30.0)
+    blocks, flags = zip(*(lim.push(p, v, a) for p, v, a in zip(position, velocity, acceleration)))
+    assert np.allclose(np.concatenate(blocks), offline, atol=1e-12)
+    assert np.array_equal(np.array(flags), saturated)
+
+
+def test_single_tick_updates_match_frames():
+    lim = limiter.Limiter(SPEC, 30.0)
+    lim.set_target(Q0 + 0.1, np.zeros(len(SPEC)), np.zeros(len(SPEC)))
+    ticks = np.array([lim.update() for _ in range(10)])
+    ref = limiter.Limiter(SPEC, 30.0)
+    _, _, *target = ref.targets(Q0 + 0.1, np.zeros(len(SPEC)), np.zeros(len(SPEC)))
+    assert np.allclose(ticks, ref.run_frame(*(x.tolist() for x in target)))
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
+def test_limits_that_cannot_be_met_are_refused(value):
+    bad = SPEC.with_channel("jaw_yaw", a_max=value)
+    with pytest.raises(InputError, match="jaw_yaw: a_max"):
+        limiter.Limiter(bad, 30.0)
+
+
+def test_servo_rate_must_be_a_multiple_of_fps():
+    with pytest.raises(InputError, match="not a whole multiple"):
+        limiter.Limiter(SPEC, 24.0)
+
+
+def test_invalid_ruckig_result_raises():
+    lim = limiter.Limiter(SPEC, 30.0)
+    lim._input.max_jerk = [-1.0] * len(SPEC)  # corrupt the limits behind the limiter's back
+    lim.set_target(Q0, np.zeros(len(SPEC)), np.zeros(len(SPEC)))
+    with pytest.raises(InputError, match="Ruckig"):
+        lim.update()
+
+
+def test_clamp_zeroes_velocity_where_clamped_or_pointing_out():
+    p, v, a, sat = limiter.clamp(np.array([2.0, 1.0, 0.5]), np.array([3.0, 1.0, 1.0]), np.array([1.0, 1.0, 1.0]),
+                                 np.zeros(3), np.ones(3))
+    assert p.tolist() == [1.0, 1.0, 0.5] and v.tolist() == [0.0, 0.0, 1.0] and a.tolist() == [0.0, 0.0, 1.0]
+    assert sat.tolist() == [True, False, False]
+
+
+def test_braking_velocity_inverts_braking_distance():
+    v = np.array([0.01, 0.5, 5.0, 40.0])
+    a, j = np.full(4, 300.0), np.full(4, 9000.0)
+    assert np.allclose(limiter.braking_velocity(limiter.braking_distance(v, a, j), a, j), v)
