@@ -55,6 +55,7 @@ class Baseline(Policy):
     """
 
     defaults: dict = {}
+    needs_speaker_motion = False  # the batch generate path passes `speaker_motion` when True
 
     def __init__(self, **config):
         unknown = sorted(set(config) - set(self.defaults))
@@ -189,6 +190,7 @@ class SpeakerMirror(Baseline):
     """The speaker's own motion, delayed by d frames (d fitted on training clips by L1; history before d)."""
 
     defaults = {"max_delay_frames": 30}
+    needs_speaker_motion = True
 
     @staticmethod
     def _mirror(speaker: np.ndarray, last: np.ndarray, delay: int) -> np.ndarray:

@@ -1,0 +1,286 @@
+"""Shared steps of the experiment scripts: benchmarks, training (cached), batch generation, evaluation, result files.
+
+Every experiment script takes `--quick` (a tiny benchmark and model, for CI) or runs its full mode
+(the largest scale that fits a shared 2-core machine; each result file states its scale). Trained
+models, benchmarks and predictions are cached under `--work` by a key of their settings, so the
+scripts share them (the main table's REALM is the ablation's full model, and so on).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import io
+import json
+import math
+import platform
+import shlex
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from realm_sim import evaluation, metrics
+from realm_sim.cli import main as cli_main
+from realm_sim.errors import InputError
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+DEFAULT_WORK = Path(tempfile.gettempdir()) / "realm-sim-experiments"
+# On this shared 2-core machine two torch threads made small models ~80x slower than one.
+torch.set_num_threads(1)
+
+
+@dataclass
+class Scale:
+    """Benchmark size and training budget of one mode."""
+
+    name: str
+    clips: int
+    duration_s: tuple[float, float]
+    realm_train: dict  # policies.realm.train.TrainConfig fields (model: RealmConfig overrides)
+    regressor: dict  # policies.baselines.RegressorConfig fields
+    seeds: tuple[int, ...]
+    sweep_clips: int  # benchmark size of each delay-sweep benchmark
+    render_seconds: float  # per clip, of rendered frames in the blink analysis
+    render_size: tuple[int, int]
+    note: str = ""
+
+    def describe(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+QUICK = Scale(
+    name="quick", clips=6, duration_s=(4.0, 6.0),
+    realm_train={"model": {"width": 32, "speaker_ff": 32, "fusion_ff": 32, "decoder_ff": 32, "decoder_layers": 1,
+                           "lstm_hidden": 32, "refine_channels": 16, "refine_ff": 32, "discriminator_channels": 8},
+                 "stage1_epochs": 1, "stage2_epochs": 1, "batch_size": 32, "stride_frames": 16},
+    regressor={"epochs": 1, "hidden": 16, "layers": 1, "window_frames": 64, "stride_frames": 32},
+    seeds=(0, 1), sweep_clips=6, render_seconds=1.0, render_size=(64, 48),
+    note="CI smoke scale: 6 clips of 4-6 s, 1+1 epochs of a width-32 REALM; numbers mean nothing.")
+
+FULL = Scale(
+    name="full", clips=18, duration_s=(15.0, 25.0),
+    realm_train={"model": {"width": 64, "speaker_ff": 64, "fusion_ff": 64, "decoder_ff": 64, "lstm_hidden": 64,
+                           "refine_channels": 48, "refine_ff": 96},
+                 "stage1_epochs": 6, "stage2_epochs": 3, "batch_size": 32, "stride_frames": 16},
+    regressor={"epochs": 8, "hidden": 64, "window_frames": 128, "stride_frames": 32},
+    seeds=(0, 1, 2), sweep_clips=12, render_seconds=15.0, render_size=(96, 72),
+    note="scaled down to fit a 2-core CPU shared with other jobs (load 6-12 while this ran): 18 synthetic "
+         "clips of 15-25 s (about 6 minutes; two thirds train), REALM at half the paper's width (64; layer "
+         "counts as the paper) trained 6 stage-I + 3 stage-II epochs (batch 32) instead of 120 + 80 epochs "
+         "(batch 512) on a GPU; the GRU regressor 8 epochs. Expect under-trained models.")
+
+
+def parser(description: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--quick", action="store_true", help="tiny CI run (seconds); results go to WORK/quick_results")
+    p.add_argument("--work", type=Path, default=DEFAULT_WORK, help=f"cache folder (default {DEFAULT_WORK})")
+    p.add_argument("--results", type=Path, help="where the table and JSON go (default experiments/results)")
+    return p
+
+
+def setup(args) -> tuple[Scale, Path]:
+    scale = QUICK if args.quick else FULL
+    results = args.results or (args.work / "quick_results" if args.quick else RESULTS_DIR)
+    results.mkdir(parents=True, exist_ok=True)
+    return scale, results
+
+
+def _key(*parts) -> str:
+    return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+@contextlib.contextmanager
+def quiet():
+    """Silence the CLI's per-command prints (progress goes to stderr, which stays)."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        yield
+
+
+def _cli(argv: list[str]) -> None:
+    with quiet():
+        rc = cli_main(argv)
+    if rc != 0:
+        raise InputError(f"realm-sim {' '.join(argv)} failed with exit code {rc}")
+
+
+# --- data --------------------------------------------------------------------------------------
+
+def benchmark(work: Path, scale: Scale, lag_frames: int = 8, clips: int | None = None, seed: int = 1) -> Path:
+    """The synthetic benchmark of this scale (generated once, then reused)."""
+    clips = clips or scale.clips
+    root = work / "data" / f"synth_c{clips}_d{scale.duration_s[0]:g}-{scale.duration_s[1]:g}_lag{lag_frames}_s{seed}"
+    if not (root / "dataset.json").exists():
+        _cli(["dataset", "synth", "--out", str(root), "--clips", str(clips), "--seed", str(seed),
+              "--lag-frames", str(lag_frames), "--duration-s", str(scale.duration_s[0]), str(scale.duration_s[1]),
+              "--overwrite"])
+    return root
+
+
+# --- policies ----------------------------------------------------------------------------------
+
+def realm_checkpoint(work: Path, data: Path, scale: Scale, seed: int, **model) -> Path:
+    """Train (once) and save a REALM policy with the given RealmConfig switches; returns its checkpoint."""
+    from policies.realm import RealmPolicy
+    from realm_sim.datasets import open_dataset
+
+    train = json.loads(json.dumps(scale.realm_train))
+    train["model"] = {**train.get("model", {}), **model}
+    train["seed"] = seed
+    path = work / "models" / f"realm_{_key(str(data), train)}.pt"
+    if not path.exists():
+        start = time.perf_counter()
+        policy = RealmPolicy()
+        policy.fit(open_dataset(data), train)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        policy.save(path)
+        path.with_suffix(".json").write_text(json.dumps({"data": str(data), "train": train,
+                                                         "train_s": time.perf_counter() - start}, indent=2))
+        print(f"  trained REALM {model or 'default'} seed {seed} in {time.perf_counter() - start:.0f} s",
+              file=sys.stderr)
+    return path
+
+
+def coarse_checkpoint(realm_ckpt: Path) -> Path:
+    """The same trained REALM with the refinement removed (its stage-I coarse output): the RM-off ablation."""
+    from dataclasses import replace
+
+    from policies.realm import RealmPolicy
+    from policies.realm.model import RealmGenerator
+
+    path = realm_ckpt.with_name(realm_ckpt.stem + "_coarse.pt")
+    if not path.exists():
+        full = RealmPolicy.load(realm_ckpt)
+        model = RealmGenerator(replace(full.cfg, refinement=False))
+        model.coarse.load_state_dict(full.model.coarse.state_dict())
+        RealmPolicy(model.eval(), full.norm, full.preset, full.fps, list(full.names)).save(path)
+    return path
+
+
+def baseline_checkpoint(work: Path, data: Path, scale: Scale, name: str, seed: int) -> Path:
+    """Fit (once) and save one of our baselines."""
+    from policies.baselines import make_baseline
+    from realm_sim.datasets import open_dataset
+
+    config = scale.regressor if name == "sequence_regressor" else {}
+    path = work / "models" / f"{name}_{_key(str(data), config, seed)}.pt"
+    if not path.exists():
+        start = time.perf_counter()
+        policy = make_baseline(name, **config).fit(open_dataset(data), seed=seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        policy.save(path)
+        print(f"  fitted {name} seed {seed} in {time.perf_counter() - start:.0f} s", file=sys.stderr)
+    return path
+
+
+def predictions(work: Path, data: Path, split: str, checkpoint: Path, seed: int = 0) -> Path:
+    """`realm-sim generate --data --split --checkpoint` (the batch path every policy uses), cached."""
+    out = work / "pred" / f"{checkpoint.stem}_{_key(str(data), seed)}"
+    if not (out / split).is_dir():
+        _cli(["generate", "--data", str(data), "--split", split, "--checkpoint", str(checkpoint),
+              "--out", str(out), "--seed", str(seed), "--overwrite"])
+    return out
+
+
+def evaluate(data: Path, split: str, pred: Path) -> dict:
+    """The evaluate command's report for one prediction folder."""
+    return evaluation.evaluate(evaluation.pair_dataset(data, split, pred))
+
+
+# --- aggregation and files -----------------------------------------------------------------------
+
+def mean_std(reports: list[dict]) -> tuple[dict, dict]:
+    """Per block and metric: mean and (population) std over reports' `metrics` (None ignored)."""
+    mean, std = {}, {}
+    for block in metrics.BLOCKS:
+        mean[block], std[block] = {}, {}
+        for key in reports[0]["metrics"][block]:
+            values = [r["metrics"][block][key] for r in reports if r["metrics"][block].get(key) is not None]
+            mean[block][key] = float(np.mean(values)) if values else None
+            std[block][key] = float(np.std(values)) if len(values) > 1 else None
+    return mean, std
+
+
+def header(title: str, scale: Scale, wall_s: float) -> str:
+    command = "python " + " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).as_posix().split("/main/")[-1]]
+                                   + sys.argv[1:])
+    return "\n".join([
+        f"# {title}", "",
+        f"Command: `{command}`  ", f"Wall time: {wall_s:.0f} s on {platform.machine()} "
+        f"({platform.processor() or 'CPU'}, {torch.get_num_threads()} torch thread, shared 2-core machine, no GPU)  ",
+        f"Scale ({scale.name}): {scale.note}  ",
+        "Data: the project's synthetic dyadic benchmark (not ViCo or L2L); methods marked (ours) are our "
+        "stand-in baselines, not the paper's.", ""])
+
+
+def write_results(results: Path, name: str, title: str, scale: Scale, wall_s: float, body: str, data: dict) -> None:
+    """results/<name>.md (command, wall time and scale at the top) and results/<name>.json."""
+    data = {"experiment": name, "command": sys.argv, "wall_s": wall_s, "scale": scale.describe(), **data}
+    evaluation.write_json(data, results / f"{name}.json")
+    text = header(title, scale, wall_s) + body.rstrip() + "\n"
+    from realm_sim.atomic import atomic_path
+
+    with atomic_path(results / f"{name}.md") as tmp:
+        tmp.write_text(text)
+    print(text)
+
+
+def fmt(x: float | None, digits: int = 3) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
+
+
+@dataclass
+class Timer:
+    start: float = field(default_factory=time.perf_counter)
+
+    @property
+    def seconds(self) -> float:
+        return time.perf_counter() - self.start
+
+
+# --- the twin ----------------------------------------------------------------------------------
+
+@dataclass
+class TwinPass:
+    """One clip through grounding and the twin: the run summary and per-frame eye openness."""
+
+    summary: dict
+    openness_twin: np.ndarray  # T: mean of both upper lids' achieved openness (0 closed, 1 neutral)
+    openness_render: np.ndarray | None  # frames rendered: mean of both eyes' pixel counts / clip median
+
+
+def twin_pass(motion, spec, twin, renderer=None, render_frames: int = 0) -> TwinPass:
+    """Ground `motion`, run the twin, summarise; render the first `render_frames` frames' segmentation."""
+    from realm_sim import detectors, runlog
+    from realm_sim.grounding import ground
+    from realm_sim.sim import simulate
+
+    grounded = ground(motion, spec)
+    counts = []
+
+    def on_frame(k: int) -> None:
+        if k < render_frames:
+            c = renderer.visible_eye_pixels()
+            counts.append((c["left"], c["right"]))
+
+    result = simulate(twin, grounded.command, ticks_per_frame=grounded.ticks_per_frame,
+                      on_frame=on_frame if renderer is not None and render_frames > 0 else None)
+    summary = runlog.summarize(result, spec, target=grounded.target, saturated=grounded.saturated, fps=motion.fps,
+                               force_limit=twin.force_limit())
+    frame_ticks = np.arange(motion.frames) * grounded.ticks_per_frame
+    lids = []
+    for name in ("eyelid_upper_left", "eyelid_upper_right"):
+        ch = spec.channels[spec.index(name)]
+        lids.append(detectors.eye_openness_from_channel(result.achieved[frame_ticks, spec.index(name)],
+                                                        ch.q_min, ch.q0))
+    render = None
+    if counts:
+        c = np.asarray(counts, dtype=np.float64)
+        render = np.mean([detectors.eye_openness_from_pixels(c[:, 0]), detectors.eye_openness_from_pixels(c[:, 1])],
+                         axis=0)
+    return TwinPass(summary, np.mean(lids, axis=0), render)
