@@ -1,0 +1,367 @@
+"""Benchmark the whole pipeline in one run and record it in docs/BENCHMARKS.md with the machine.
+
+Usage:
+    realm-sim bench                          # 30 s of the bundled speech; updates docs/BENCHMARKS.md
+    realm-sim bench --seconds 10 --no-docs --json bench.json
+
+Measures: REALM throughput (frames/s, batch 1 with one and with all torch threads, and batched),
+streaming per-frame compute and latency, grounding throughput, the twin's real-time factor without and
+with rendering, render fps, and `realm-sim demo` end to end as a separate process (video included).
+Wall time and this process's CPU time are both reported: on a shared machine CPU time is the steadier
+figure. With CUDA present the model rows are measured on the GPU too, in a column beside the CPU's.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from realm_sim import constants
+from realm_sim.atomic import atomic_path
+from realm_sim.errors import InputError
+
+DOCS = constants.ROOT_DIR / "docs" / "BENCHMARKS.md"
+SECTION = "## Demo and end-to-end (issue 7)"
+REAL_TIME_GOAL = 50.0  # everything but rendering, x real time
+DEMO_GOAL_S = 60.0  # the demo on 30 s of speech, video included
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--seconds", type=float, default=30.0, help="speech length (default: 30 s of the bundled example)")
+    parser.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint (default: REALM's in assets/)")
+    parser.add_argument("--size", default="640x480", help="render size WxH (default: 640x480, the demo's)")
+    parser.add_argument("--batch", type=int, default=32, help="clips per batch for batched throughput (default: 32)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed repeats per figure, best kept (default: 3)")
+    parser.add_argument("--docs", type=Path, default=DOCS, help="benchmarks page to update (default: docs/BENCHMARKS.md)")
+    parser.add_argument("--no-docs", dest="update_docs", action="store_false", help="print only")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+
+
+def _best(fn, repeats: int, warmup: bool = True) -> tuple[float, float]:
+    """(best wall s, CPU s of that run) over `repeats` calls of fn(), after one untimed call."""
+    if warmup:
+        fn()
+    runs = []
+    for _ in range(max(1, repeats)):
+        wall, cpu = time.perf_counter(), time.process_time()
+        fn()
+        runs.append((time.perf_counter() - wall, time.process_time() - cpu))
+    return min(runs)
+
+
+def machine() -> dict:
+    """What the figures were measured on."""
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    from realm_sim.render import gl_backend
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    return {"cpu": cpu, "cores": os.cpu_count(), "gpu": gpu, "gl": gl_backend(), "torch": torch.__version__,
+            "python": platform.python_version(), "load_average_start": round(os.getloadavg()[0], 1)}
+
+
+def speech(seconds: float) -> tuple[np.ndarray, int]:
+    """`seconds` of the bundled example speech (repeated when longer than it)."""
+    from realm_sim.audio import load_wav
+    from realm_sim.demo import EXAMPLE_SPEECH
+
+    samples, rate = load_wav(EXAMPLE_SPEECH)
+    n = int(round(seconds * rate))
+    return np.resize(samples, n).astype(np.float32), rate
+
+
+def bench_model(policy, features: np.ndarray, fps: float, batch: int, repeats: int, device: str) -> dict:
+    """REALM frames/s: one clip (1 thread and all threads on CPU), and `batch` clips in one rollout."""
+    import torch
+
+    from policies.realm.inference import window_noise
+    from realm_sim.demo import torch_threads
+
+    model = policy.model.to(device)
+    frames = features.shape[0]
+    out = {}
+
+    def one_clip():
+        audio, t = policy.audio_tensor(features)
+        hist = policy.history_tensor(None).to(device)
+        noise = window_noise(policy.model, audio.shape[0] // policy.cfg.window, 0)
+        with torch.inference_mode():
+            from policies.realm.inference import rollout
+            motion, _, _ = rollout(model, audio.to(device), hist, None if noise is None else noise.to(device))
+        if device == "cuda":
+            torch.cuda.synchronize()
+        return motion
+
+    out["threads"] = torch.get_num_threads()
+    if device == "cpu":
+        with torch_threads(1):
+            out["batch1_1thread"] = _rate(frames, *_best(one_clip, repeats))
+    out["batch1"] = _rate(frames, *_best(one_clip, repeats))
+
+    audio, _ = policy.audio_tensor(features)
+    w = policy.cfg.window
+    k = audio.shape[0] // w
+    audio_b = audio.reshape(1, k, w, -1).expand(batch, -1, -1, -1).contiguous().to(device)
+    hist_b = policy.history_tensor(None).to(device)[None].expand(batch, -1, -1).contiguous()
+
+    def batched():
+        with torch.inference_mode():
+            coarse, _, speaker = model.coarse(audio_b, hist_b)
+            noise = None
+            if model.refiner is not None:
+                noise = torch.randn(batch, k, w, policy.cfg.refine_channels, device=device)
+            model.refine(coarse, speaker, noise)
+        if device == "cuda":
+            torch.cuda.synchronize()
+
+    if device == "cpu":
+        with torch_threads(1):
+            out["batched_1thread"] = _rate(batch * k * w, *_best(batched, repeats))
+    out["batched"] = _rate(batch * k * w, *_best(batched, repeats))
+    policy.model.to("cpu")
+    return out
+
+
+def _rate(frames: int, wall: float, cpu: float) -> dict:
+    return {"fps": frames / wall, "cpu_fps": frames / cpu}
+
+
+def bench_stream(policy, samples: np.ndarray, rate: int, fps: float) -> dict:
+    """Streaming: audio pushed one frame period at a time; compute time per push and per-frame latency."""
+    from policies.realm.inference import RealmStream
+    from realm_sim.demo import torch_threads
+
+    chunk = int(round(rate / fps))
+    times = []
+    with torch_threads(1):
+        warm = RealmStream(policy, rate)
+        for start in range(0, min(len(samples), 2 * rate), chunk):  # warm-up: two seconds, untimed
+            warm.push(samples[start:start + chunk])
+        stream = RealmStream(policy, rate)
+        cpu = time.process_time()
+        for start in range(0, len(samples), chunk):
+            t = time.perf_counter()
+            stream.push(samples[start:start + chunk])
+            times.append(time.perf_counter() - t)
+        cpu = time.process_time() - cpu
+    times = np.array(times)
+    return {"push_median_ms": 1e3 * float(np.median(times)), "push_p99_ms": 1e3 * float(np.percentile(times, 99)),
+            "push_max_ms": 1e3 * float(times.max()), "algorithmic_latency_ms": 1e3 * stream.latency_s,
+            "worst_frame_latency_ms": 1e3 * (stream.latency_s + float(times.max())),
+            "real_time_factor": (len(samples) / rate) / float(times.sum()),
+            "cpu_real_time_factor": (len(samples) / rate) / cpu}
+
+
+def run(args) -> int:
+    from realm_sim.demo import check_writable, load_policy_for_robot, parse_size
+    from realm_sim.render import FaceRenderer  # first: the GL backend is chosen before mujoco loads
+
+    from realm_sim.audio import audio_features, save_wav
+    from realm_sim.grounding import ground
+    from realm_sim.sim import simulate
+    from realm_sim.spec import load_spec
+    from realm_sim.twin import Twin
+
+    if not args.seconds >= 1.0:
+        raise InputError(f"--seconds: at least 1 s of speech, got {args.seconds}")
+    if args.batch < 1 or args.repeats < 1:
+        raise InputError("--batch and --repeats must be at least 1")
+    size = parse_size(args.size)
+    if args.update_docs and not args.docs.is_file():
+        raise InputError(f"{args.docs}: benchmarks page not found (pass --docs or --no-docs)")
+    if args.json is not None:
+        check_writable(args.json, True, "JSON file")
+    import torch
+
+    policy = load_policy_for_robot(args.checkpoint)
+    if not hasattr(policy, "model"):
+        raise InputError(f"{args.checkpoint}: bench measures REALM; this checkpoint holds another policy")
+    spec = load_spec()
+    fps = spec.timing.fps
+    samples, rate = speech(args.seconds)
+    features = audio_features(samples, rate, fps)
+    frames = features.shape[0]
+    clip_s = frames / fps
+    info = machine()
+    results: dict = {"machine": info, "seconds": clip_s, "frames": frames, "render_size": list(size)}
+    print(f"benchmark: {clip_s:.1f} s of speech ({frames} frames) on {info['cpu']} ({info['cores']} cores), "
+          f"GPU {info['gpu'] or 'none'}, GL {info['gl']}, load average {info['load_average_start']}", flush=True)
+
+    print("model ...", flush=True)
+    results["model_cpu"] = bench_model(policy, features, fps, args.batch, args.repeats, "cpu")
+    if torch.cuda.is_available():
+        results["model_cuda"] = bench_model(policy, features, fps, args.batch, args.repeats, "cuda")
+    print("streaming ...", flush=True)
+    results["stream"] = bench_stream(policy, samples, rate, fps)
+
+    print("grounding ...", flush=True)
+    from realm_sim.demo import torch_threads
+    with torch_threads(1):
+        motion = policy.generate(features, fps, seed=0)
+    grounded = {}
+
+    def do_ground():
+        grounded["g"] = ground(motion, spec)
+
+    wall, cpu = _best(do_ground, args.repeats)
+    results["ground"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
+                         "cpu_real_time_factor": clip_s / cpu}
+    command = grounded["g"].command
+
+    print("twin ...", flush=True)
+    twin = Twin(spec)
+    wall, cpu = _best(lambda: simulate(twin, command), args.repeats)
+    results["twin"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
+                       "cpu_real_time_factor": clip_s / cpu}
+    with FaceRenderer(twin, "front", *size) as renderer:
+        wall, cpu = _best(lambda: simulate(twin, command, on_frame=lambda k: renderer.render()), 1, warmup=False)
+        results["twin_render"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
+                                  "cpu_real_time_factor": clip_s / cpu}
+        n = min(frames, 150)
+        wall, cpu = _best(lambda: [renderer.render() for _ in range(n)], 1)
+        results["render"] = {"fps": n / wall, "cpu_fps": n / cpu}
+
+    print("demo (a separate process, video included) ...", flush=True)
+    # The same checkpoint file as the model rows (policy.source is the path it was loaded from).
+    results["demo"] = bench_demo(samples, rate, size, getattr(policy, "source", args.checkpoint), save_wav)
+    results["machine"]["load_average_end"] = round(os.getloadavg()[0], 1)
+    table = format_table(results, args.batch)
+    print(table)
+    if args.json is not None:
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(json.dumps(results, indent=2) + "\n")
+    if args.update_docs:
+        update_docs(args.docs, results, table, args)
+        print(f"updated {args.docs}")
+    return 0
+
+
+def bench_demo(samples, rate, size, checkpoint, save_wav) -> dict:
+    """`realm-sim demo` as its own process: the whole command's wall time and its stages."""
+    with tempfile.TemporaryDirectory(prefix="realm_sim_bench_") as tmp:
+        wav = Path(tmp) / "speech.wav"
+        save_wav(wav, samples, rate)
+        cmd = [sys.executable, "-m", "realm_sim", "demo", "--audio", str(wav), "--out", str(Path(tmp) / "run"),
+               "--size", f"{size[0]}x{size[1]}"] + (["--checkpoint", str(checkpoint)] if checkpoint else [])
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if proc.returncode != 0:
+            raise InputError(f"demo failed (exit {proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
+        timings = json.loads((Path(tmp) / "run" / "timings.json").read_text())
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "stages_s": timings["stages_s"], "stages_cpu_s": timings["stages_cpu_s"]}
+
+
+def format_table(r: dict, batch: int) -> str:
+    """Markdown table: each figure by wall clock and by this process's CPU time, and the goal check."""
+    fps = r["frames"] / r["seconds"]
+    cuda = r.get("model_cuda")
+    rows = []
+
+    def model_row(name, key, goal):
+        m = r["model_cpu"][key]
+        gpu = f"{cuda[key]['fps']:.0f} frames/s" if cuda and key in cuda else None
+        rows.append((name, f"{m['fps']:.0f} frames/s ({m['fps'] / fps:.0f}×)",
+                     f"{m['cpu_fps']:.0f} frames/s ({m['cpu_fps'] / fps:.0f}×)", gpu,
+                     (m["fps"] / fps, m["cpu_fps"] / fps) if goal else None))
+
+    threads = r["model_cpu"]["threads"]
+    model_row("REALM, one clip, 1 torch thread", "batch1_1thread", True)
+    model_row(f"REALM, one clip, {threads} torch threads", "batch1", False)
+    model_row(f"REALM, {batch} clips batched, 1 torch thread", "batched_1thread", True)
+    model_row(f"REALM, {batch} clips batched, {threads} torch threads", "batched", False)
+    s = r["stream"]
+    rows.append(("REALM streaming: compute per pushed frame, median / p99 / max (1 thread)",
+                 f"{s['push_median_ms']:.2f} / {s['push_p99_ms']:.1f} / {s['push_max_ms']:.1f} ms "
+                 f"({s['real_time_factor']:.0f}×)", f"{s['cpu_real_time_factor']:.0f}×", None,
+                 (s["real_time_factor"], s["cpu_real_time_factor"])))
+    rows.append(("REALM streaming: per-frame latency, built-in (W + 1 frames) + worst compute",
+                 f"{s['algorithmic_latency_ms']:.0f} + {s['push_max_ms']:.0f} = {s['worst_frame_latency_ms']:.0f} ms",
+                 "–", None, None))
+    for key, name in (("ground", "grounding: retarget → smooth → calibrate → clamp → Ruckig at 300 Hz"),
+                      ("twin", "twin, no rendering (300 Hz servo, 600 Hz physics)")):
+        g = r[key]
+        rows.append((name, f"{g['real_time_factor']:.1f}×", f"{g['cpu_real_time_factor']:.1f}×", None,
+                     (g["real_time_factor"], g["cpu_real_time_factor"])))
+    w, h = r["render_size"]
+    t = r["twin_render"]
+    rows.append((f"twin + rendering {w}×{h} every frame", f"{t['real_time_factor']:.2f}×",
+                 f"{t['cpu_real_time_factor']:.2f}×", None, None))
+    rows.append((f"render {w}×{h} (`FaceRenderer.render`)", f"{r['render']['fps']:.1f} fps",
+                 f"{r['render']['cpu_fps']:.1f} fps", None, None))
+    d = r["demo"]
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in d["stages_s"].items())
+    on_30s = abs(r["seconds"] - 30.0) < 1.0
+    rows.append((f"`realm-sim demo` on {r['seconds']:.0f} s of speech, {w}×{h} video included, whole process "
+                 f"(stages, s: {stages})", f"{d['wall_s']:.1f} s", f"{d['cpu_s']:.1f} s (with ffmpeg)", None,
+                 ("demo", d["wall_s"], d["cpu_s"]) if on_30s else None))
+
+    def verdict(check):
+        if check is None:
+            return "–"
+        if check[0] == "demo":
+            ok = [v < DEMO_GOAL_S for v in check[1:]]
+        else:
+            ok = [v >= REAL_TIME_GOAL for v in check]
+        return f"wall {'yes' if ok[0] else '**no**'}, CPU {'yes' if ok[1] else '**no**'}"
+
+    head = ["figure", "wall clock", "CPU time"] + (["GPU"] if cuda else []) + ["goal met"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, wall, cpu, gpu, check in rows:
+        cells = [name, wall, cpu] + ([gpu or "–"] if cuda else []) + [verdict(check)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def update_docs(path: Path, r: dict, table: str, args) -> None:
+    """Replace this machine kind's block in the "Demo and end-to-end" section (added at the end if absent)."""
+    info = r["machine"]
+    kind = "gpu" if info["gpu"] else "cpu"
+    begin, end = f"<!-- bench:{kind}:begin -->", f"<!-- bench:{kind}:end -->"
+    command = "realm-sim bench" + (f" --seconds {args.seconds:g}" if args.seconds != 30.0 else "") + \
+        (f" --size {args.size}" if args.size != "640x480" else "") + (f" --batch {args.batch}" if args.batch != 32 else "")
+    block = "\n".join([
+        begin,
+        f"### {'GPU' if info['gpu'] else 'CPU only'}: {info['cpu']}, {info['cores']} cores"
+        + (f", {info['gpu']}" if info["gpu"] else ", no GPU"),
+        "",
+        f"Command: `{command}` ({time.strftime('%Y-%m-%d')}; torch {info['torch']}, GL `{info['gl']}`; "
+        f"load average {info['load_average_start']} at the start and {info['load_average_end']} at the end, "
+        "from other jobs on the same machine: wall-clock figures are lower bounds of an idle machine's).",
+        f"Goals (issue 7): the demo on 30 s of speech under {DEMO_GOAL_S:.0f} s, video included; everything but "
+        f"rendering over {REAL_TIME_GOAL:.0f}× real time.",
+        "",
+        table,
+        end,
+    ])
+    text = path.read_text()
+    if SECTION not in text:
+        text = text.rstrip("\n") + f"\n\n{SECTION}\n\n" \
+            "Measured by `realm-sim bench` (realm_sim/commands/bench.py), which rewrites the block of the machine " \
+            "kind it ran on.\n"
+    if begin in text and end in text:
+        text = text[:text.index(begin)] + block + text[text.index(end) + len(end):]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)

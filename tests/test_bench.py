@@ -1,0 +1,44 @@
+"""`realm-sim bench` on a tiny workload: every figure is measured, printed, and written to its docs block."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from realm_sim.cli import main
+from realm_sim.commands.bench import SECTION, update_docs
+
+ROWS = ("REALM, one clip, 1 torch thread", "clips batched", "REALM streaming: compute", "per-frame latency",
+        "grounding", "twin, no rendering", "twin + rendering", "render 64×48", "`realm-sim demo` on 1 s")
+
+
+def test_bench_measures_everything_and_updates_its_block(tmp_path, capsys):
+    docs = tmp_path / "BENCHMARKS.md"
+    docs.write_text("# Benchmarks\n\n## Twin (issue 2)\n\nother engineers' figures\n")
+    out = tmp_path / "bench.json"
+    args = ["bench", "--seconds", "1", "--size", "64x48", "--batch", "2", "--repeats", "1",
+            "--docs", str(docs), "--json", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    for row in ROWS:
+        assert row in printed, row
+    results = json.loads(out.read_text())
+    assert results["frames"] == 30 and results["machine"]["cores"] >= 1
+    for key in ("model_cpu", "stream", "ground", "twin", "twin_render", "render", "demo"):
+        assert key in results, key
+    assert results["model_cpu"]["batch1_1thread"]["fps"] > 0 and results["twin"]["real_time_factor"] > 0
+    assert results["demo"]["stages_s"]["simulate + render"] > 0
+    text = docs.read_text()
+    assert "other engineers' figures" in text and text.count(SECTION) == 1
+    assert text.index("## Twin (issue 2)") < text.index(SECTION)
+    assert "Command: `realm-sim bench --seconds 1 --size 64x48 --batch 2`" in text
+    # A second run replaces its block instead of adding one.
+    update_docs(docs, results, "| second run |", argparse.Namespace(seconds=1.0, size="64x48", batch=2))
+    text = docs.read_text()
+    assert text.count("<!-- bench:cpu:begin -->") == 1 and "| second run |" in text and "other engineers'" in text
+
+
+def test_bench_refuses_bad_options(tmp_path, capsys):
+    assert main(["bench", "--seconds", "0.2", "--no-docs"]) == 2
+    assert main(["bench", "--docs", str(tmp_path / "missing.md")]) == 2
+    assert "benchmarks page not found" in capsys.readouterr().err
