@@ -41,7 +41,7 @@ def clamp(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, 
     position = np.asarray(position, float)
     velocity, acceleration = np.asarray(velocity, float), np.asarray(acceleration, float)
     clamped = np.clip(position, q_min, q_max)
-    saturated = clamped != position
+    saturated = np.abs(clamped - position) > 1e-9 * (q_max - q_min)  # rounding noise at a bound is not clamping
     at_max, at_min = clamped >= q_max, clamped <= q_min
     stop_v = saturated | (at_max & (velocity > 0)) | (at_min & (velocity < 0))
     stop_a = stop_v | (at_max & (acceleration > 0)) | (at_min & (acceleration < 0))

@@ -60,7 +60,7 @@ def test_limiter_alone_with_wild_target_states(position, velocity, acceleration)
     command, saturated, guard = limiter.limit(position, velocity, acceleration, SPEC, 30.0)
     assert_safe(command)
     assert guard == 0
-    assert np.array_equal(saturated, (position < Q_MIN) | (position > Q_MAX))
+    assert np.array_equal(saturated, (position < Q_MIN - 1e-9) | (position > Q_MAX + 1e-9))
 
 
 def test_binding_limiter_lags_target_and_stays_inside():
