@@ -89,3 +89,29 @@ def test_dimension_mismatch_and_existing_output_refused(folders, capsys):
     assert rc == 2 and "exists" in capsys.readouterr().err
     assert (folders / "keep.json").read_text() == "{}"
     assert main(["evaluate", "--pred", str(folders / "gt"), "--out", str(folders / "x.json")]) == 2
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth") / "data"
+    assert main(["dataset", "synth", "--out", str(root), "--clips", "6", "--seed", "3", "--duration-s", "4", "5"]) == 0
+    return root
+
+
+@pytest.mark.parametrize("policy", ["speaker_mirror", "mean_listener"])
+def test_dataset_mode_through_the_batch_generate_path(synth, tmp_path, policy, capsys):
+    pred = tmp_path / "pred"
+    assert main(["generate", "--data", str(synth), "--split", "test", "--policy", policy, "--out", str(pred)]) == 0
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", "--data", str(synth), "--split", "test", "--pred", str(pred), "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["inputs"]["split"] == "test" and report["clips"] >= 1
+    m = report["metrics"]
+    assert all(np.isfinite(m[b][k]) for b in ("expression", "pose") for k in ("l1", "fd", "rpcc", "var_gt"))
+    assert report["blinks"]["gt"]["blinks"] >= 0 and report["gate"] is None
+    assert "L1 exp" in capsys.readouterr().out
+    # the same folder without its split level, and a wrong split
+    assert main(["evaluate", "--data", str(synth), "--split", "test", "--pred", str(pred / "test"),
+                 "--out", str(tmp_path / "b.json")]) == 0
+    assert main(["evaluate", "--data", str(synth), "--split", "ood", "--pred", str(pred / "test"),
+                 "--out", str(tmp_path / "c.json")]) == 2
