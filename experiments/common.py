@@ -31,6 +31,9 @@ from realm_sim.errors import InputError
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 DEFAULT_WORK = Path(tempfile.gettempdir()) / "realm-sim-experiments"
+# Models this process trained (name, seconds) and reused from the cache, for the result file's header.
+TRAINED: list[tuple[str, float]] = []
+REUSED: list[str] = []
 # On this shared 2-core machine two torch threads made small models ~80x slower than one.
 torch.set_num_threads(1)
 
@@ -143,6 +146,9 @@ def realm_checkpoint(work: Path, data: Path, scale: Scale, seed: int, **model) -
                                                          "train_s": time.perf_counter() - start}, indent=2))
         print(f"  trained REALM {model or 'default'} seed {seed} in {time.perf_counter() - start:.0f} s",
               file=sys.stderr)
+        TRAINED.append((f"REALM {model or 'default'} seed {seed}", time.perf_counter() - start))
+    else:
+        REUSED.append(f"REALM {model or 'default'} seed {seed}")
     return path
 
 
@@ -175,6 +181,9 @@ def baseline_checkpoint(work: Path, data: Path, scale: Scale, name: str, seed: i
         path.parent.mkdir(parents=True, exist_ok=True)
         policy.save(path)
         print(f"  fitted {name} seed {seed} in {time.perf_counter() - start:.0f} s", file=sys.stderr)
+        TRAINED.append((f"{name} seed {seed}", time.perf_counter() - start))
+    else:
+        REUSED.append(f"{name} seed {seed}")
     return path
 
 
@@ -214,13 +223,16 @@ def header(title: str, scale: Scale, wall_s: float) -> str:
         f"Command: `{command}`  ", f"Wall time: {wall_s:.0f} s on {platform.machine()} "
         f"({platform.processor() or 'CPU'}, {torch.get_num_threads()} torch thread, shared 2-core machine, no GPU)  ",
         f"Scale ({scale.name}): {scale.note}  ",
+        f"Models trained by this run: {len(TRAINED)} ({sum(t for _, t in TRAINED):.0f} s of training); "
+        f"reused from the cache (trained by an earlier script, time not included): {len(set(REUSED))}  ",
         "Data: the project's synthetic dyadic benchmark (not ViCo or L2L); methods marked (ours) are our "
         "stand-in baselines, not the paper's.", ""])
 
 
 def write_results(results: Path, name: str, title: str, scale: Scale, wall_s: float, body: str, data: dict) -> None:
     """results/<name>.md (command, wall time and scale at the top) and results/<name>.json."""
-    data = {"experiment": name, "command": sys.argv, "wall_s": wall_s, "scale": scale.describe(), **data}
+    data = {"experiment": name, "command": sys.argv, "wall_s": wall_s, "scale": scale.describe(),
+            "trained_here": [{"model": m, "train_s": t} for m, t in TRAINED], "reused": sorted(set(REUSED)), **data}
     evaluation.write_json(data, results / f"{name}.json")
     text = header(title, scale, wall_s) + body.rstrip() + "\n"
     from realm_sim.atomic import atomic_path
