@@ -84,8 +84,11 @@ def bench_ruckig(dofs: int = 21, updates: int = 18000, hz: float = 300.0, ticks_
     return (time.perf_counter() - t0) / updates * 1e6
 
 
-def bench_ground(seconds: float = 60.0, fps: float = 30.0, repeats: int = 5) -> float:
-    """Best-of-`repeats` wall time of `ground` on a smooth random clip (52 blendshapes + head)."""
+def bench_ground(seconds: float = 60.0, fps: float = 30.0, repeats: int = 5) -> tuple[float, float]:
+    """Best-of-`repeats` (wall, CPU) seconds of `ground` on a smooth random clip (52 blendshapes + head).
+
+    CPU time (`time.process_time`) is what one core spends; wall time also counts waiting when other
+    processes share the machine."""
     from scipy.ndimage import gaussian_filter1d
     rng = np.random.default_rng(0)
     frames = int(seconds * fps)
@@ -94,12 +97,24 @@ def bench_ground(seconds: float = 60.0, fps: float = 30.0, repeats: int = 5) -> 
     motion = FaceMotion(x, head, fps)
     spec = spec_module.load_spec()
     rules = retarget.load_rules()
-    best = np.inf
+    wall = cpu = np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         grounding.ground(motion, spec, rules)
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return wall, cpu
+
+
+def causal_lag() -> list[tuple[float, float, float]]:
+    """(frequency Hz, gain, delay ms) of the causal SG(5, 2) at 30 fps, and its white-noise gain."""
+    from scipy.signal import freqz, savgol_coeffs
+    fps = 30.0
+    c = savgol_coeffs(5, 2, pos=4, use="dot")[::-1]  # impulse response, newest sample first
+    rows = []
+    for f in (0.5, 1.0, 2.0, 4.0, 6.0):
+        w, h = freqz(c, worN=[2 * np.pi * f / fps])
+        rows.append((f, float(abs(h[0])), float(-np.angle(h[0]) / (2 * np.pi * f) * 1e3)))
+    return rows
 
 
 def main() -> None:
@@ -114,7 +129,14 @@ def main() -> None:
               + f" ({c.v_max:g}, {c.a_max:g}, {c.j_max:g})")
     print(f"Ruckig, 21 DoFs, Synchronization.No, 300 Hz, new target every 10 ticks: "
           f"{bench_ruckig():.2f} µs per update")
-    print(f"ground(): 60 s of 30 fps motion, 21 channels, Ruckig at 300 Hz: {bench_ground():.3f} s (best of 5)")
+    wall, cpu = bench_ground()
+    print(f"ground(): 60 s of 30 fps motion, 21 channels, Ruckig at 300 Hz: {wall:.3f} s wall, "
+          f"{cpu:.3f} s CPU (best of 5)")
+    from scipy.signal import savgol_coeffs
+    for f, gain, delay in causal_lag():
+        print(f"causal SG(5,2) at 30 fps, {f:g} Hz: gain {gain:.3f}, delay {delay:.1f} ms")
+    print(f"noise gain (rms out / rms in, white noise): causal "
+          f"{np.sqrt((savgol_coeffs(5, 2, pos=4) ** 2).sum()):.3f}, centred {np.sqrt((savgol_coeffs(5, 2) ** 2).sum()):.3f}")
 
 
 if __name__ == "__main__":
