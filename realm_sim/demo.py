@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -149,7 +149,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     from realm_sim.audio import audio_features, load_wav
     from realm_sim.grounding import ground
     from realm_sim.retarget import load_rules
-    from realm_sim.runlog import write_run
+    from realm_sim.runlog import COMMANDS_FILE, MOTION_FILE, SUMMARY_FILE, TRACKING_FILE, write_run
     from realm_sim.sim import simulate
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
@@ -169,17 +169,17 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
         fps = spec.timing.fps
         if abs(getattr(policy, "fps", fps) - fps) > 1e-6:
             raise InputError(f"checkpoint runs at {policy.fps} fps but {spec.path or 'the spec'} has fps {fps}")
-        renderer = FaceRenderer(twin, camera, *size) if video else None
 
-    with output_folder(out, overwrite=overwrite) as tmp:
+    # Resources close (and a partial video is discarded) before the folder is renamed or removed.
+    with output_folder(out, overwrite=overwrite) as tmp, ExitStack() as resources:
+        renderer = resources.enter_context(FaceRenderer(twin, camera, *size)) if video else None
         with stages.time("features"):
             features = audio_features(samples, sample_rate, fps)
         with stages.time("generate"):
             motion = _generate(policy, features, fps, seed, progress)
         with stages.time("ground"):
             grounded = ground(motion, spec, rules)
-        files = {}
-        writer, strip, recording = None, None, None
+        files, writer, strip, recording = {}, None, None, None
         if video:
             from realm_sim.strip import Strip
 
@@ -187,10 +187,11 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
                           gate=motion.gate, fps=fps, traces=key_traces(spec, grounded.command, grounded.rate_hz))
             track = write_audio_track(tmp / ".audio_track.wav", samples, sample_rate, motion.frames, fps)
             writer = VideoWriter(tmp / VIDEO_FILE, fps, size[0], size[1] + strip_height, audio=track)
+            resources.callback(writer.close, ok=False)  # discards a partial video; a no-op once closed
         if rerun:
             from realm_sim.recording import RunRecording
 
-            recording = RunRecording(tmp / RECORDING_FILE)
+            recording = resources.enter_context(RunRecording(tmp / RECORDING_FILE))
         key_index = [spec.index(t.label) for t in strip.traces] if strip is not None else []
 
         def on_frame(k: int) -> None:
@@ -201,36 +202,28 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             if recording is not None:
                 recording.log_frame(t_s, face, camera)
 
-        try:
-            with stages.time("simulate + render" if video else "simulate"):
-                result = simulate(twin, grounded.command, on_frame=on_frame if video else None,
-                                  ticks_per_frame=grounded.ticks_per_frame, progress=progress)
-            if writer is not None:
-                with stages.time("encode"):
-                    writer.close()
-                track.unlink()
-                files["video"] = out / VIDEO_FILE
-        finally:
-            if writer is not None:
-                writer.close(ok=False)  # a no-op once closed; otherwise discards the partial video
-            if renderer is not None:
-                renderer.close()
+        with stages.time("simulate + render" if video else "simulate"):
+            result = simulate(twin, grounded.command, on_frame=on_frame if video else None,
+                              ticks_per_frame=grounded.ticks_per_frame, progress=progress)
+        if writer is not None:
+            with stages.time("encode"):
+                writer.close()
+            track.unlink()
+            files["video"] = out / VIDEO_FILE
         with stages.time("write run folder"):
             summary = write_run(tmp, result, spec, fps=fps, force_limit=twin.force_limit(),
                                 target=grounded.target, saturated=grounded.saturated, motion=motion,
                                 source=str(audio_path))
             if recording is not None:
                 recording.log_channels(result.time_s, spec.names, grounded.target, result.command, result.achieved)
-                recording.close()
                 files["recording"] = out / RECORDING_FILE
             with atomic_path(tmp / TIMINGS_FILE) as t:
                 t.write_text(json.dumps({"audio": str(audio_path), "seed": seed,
                                          "checkpoint": str(getattr(policy, "source", checkpoint)),
                                          "stages_s": stages.seconds, "stages_cpu_s": stages.cpu_seconds}, indent=2) + "\n")
-    for name in ("motion", "commands", "tracking", "summary"):
-        files[name] = out / {"motion": "motion.npz", "commands": "commands.npz", "tracking": "tracking.csv",
-                             "summary": "summary.json"}[name]
-    files["timings"] = out / TIMINGS_FILE
+    for name, file in (("motion", MOTION_FILE), ("commands", COMMANDS_FILE), ("tracking", TRACKING_FILE),
+                       ("summary", SUMMARY_FILE), ("timings", TIMINGS_FILE)):
+        files[name] = out / file
     return DemoResult(out=out, frames=motion.frames, duration_s=motion.frames / fps, summary=summary,
                       stages=stages, files=files)
 

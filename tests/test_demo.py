@@ -51,6 +51,7 @@ def test_demo_writes_every_output(demo_run, capsys):
                  "recording.rrd"):
         assert (out / name).is_file(), name
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
+    assert (out / "recording.rrd").stat().st_size > 10_000  # frames and channel series were flushed
 
     spec = load_spec()
     summary = json.loads((out / "summary.json").read_text())
