@@ -1,0 +1,244 @@
+"""REALM inference: window-by-window rollout on a whole clip, and a streaming generator.
+
+Rollout: the clip's T frames are cut into windows of W; window k is generated from the speaker
+features of frames kW .. kW+W-1 and the W coarse frames before it (its own previous output; for
+the first window, the given history, its last frame repeated when shorter than W, or the neutral
+face). The coarse trajectory is what feeds back (the coarse pathway is trained on exactly that in
+stage I); the refinement adds each window's stochastic expression residual and never feeds back.
+The noise of window k is the k-th draw of a generator seeded with `seed`, so the same seed gives
+the same output in batch and in streaming mode. A tail shorter than W is generated from features
+padded with the last frame and cut; a clip shorter than one window is refused.
+"""
+
+from __future__ import annotations
+
+import os
+from fractions import Fraction
+
+import numpy as np
+import torch
+
+from realm_sim import constants
+from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion
+from policies import register_policy
+from policies.base import Policy
+from policies.realm.checkpoint import (Normalization, generator_payload, load_generator, read_checkpoint,
+                                       save_checkpoint)
+from policies.realm.model import RealmGenerator
+
+DEFAULT_CHECKPOINT = constants.ASSETS_DIR / "realm_robot.pt"
+
+
+def window_noise(model: RealmGenerator, windows: int, seed: int) -> torch.Tensor | None:
+    """eps for `windows` consecutive windows, K x W x C: draw k is window k's noise."""
+    if model.refiner is None:
+        return None
+    gen = torch.Generator().manual_seed(int(seed))
+    shape = (model.cfg.window, model.cfg.refine_channels)
+    return torch.stack([torch.randn(shape, generator=gen) for _ in range(windows)])
+
+
+@torch.inference_mode()
+def rollout(model: RealmGenerator, audio: torch.Tensor, history: torch.Tensor,
+            noise: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """Normalised audio (K*W x F) and history (W x d_m) -> motion, gate and coarse history, batch 1.
+
+    Returns motion K*W x d_m, gate K*W (or None) and the last W coarse frames (the next history).
+    """
+    w = model.cfg.window
+    k = audio.shape[0] // w
+    speaker = model.coarse.speaker(audio.reshape(k, w, -1))  # all windows at once: audio is known
+    coarse, gates, hist = [], [], history[None]
+    for i in range(k):
+        hist, gate = model.coarse.step(speaker[i:i + 1], hist)
+        coarse.append(hist[0])
+        gates.append(gate)
+    coarse = torch.stack(coarse)
+    motion = model.refine(coarse, speaker, noise)
+    gate = None if gates[0] is None else torch.cat(gates, dim=0).reshape(-1)
+    return motion.reshape(k * w, -1), gate, hist[0]
+
+
+@register_policy("realm")
+class RealmPolicy(Policy):
+    """A trained REALM generator with its normalisation, preset and frame rate."""
+
+    def __init__(self, model: RealmGenerator | None = None, norm: Normalization | None = None,
+                 preset: str = "robot", fps: float = constants.DEFAULT_FPS, names: list[str] | None = None,
+                 source: str = "REALM"):
+        self.model, self.norm, self.preset, self.fps = model, norm, preset, float(fps)
+        self.names = tuple(names) if names else None
+        self.source = source
+
+    @property
+    def cfg(self):
+        return self.model.cfg
+
+    # -- training / files -------------------------------------------------------------------
+    def fit(self, dataset, config: dict | None = None) -> None:
+        """Train both stages in this process (see `policies.realm.train`)."""
+        from policies.realm.train import TrainConfig, fit_model
+        model, norm = fit_model(dataset, TrainConfig.from_dict(config or {}))
+        self.model, self.norm = model.eval(), norm
+        self.preset, self.fps = dataset.preset, float(dataset.fps)
+        self.names = tuple(dataset.clips("train")[0].listener_motion.names)
+
+    def save(self, path: str | os.PathLike) -> None:
+        save_checkpoint(path, generator_payload(self.model, self.norm, self.preset, self.fps, list(self.names)))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike | None = None) -> "RealmPolicy":
+        """Load a checkpoint; with no path, the default robot-preset checkpoint in assets/."""
+        path = DEFAULT_CHECKPOINT if path is None else path
+        model, norm, data = load_generator(path)
+        return cls(model, norm, data["preset"], data["fps"], data["expression_names"], source=str(path))
+
+    def check_preset(self, preset: str, expression_dim: int, pose_dim: int, audio_dim: int | None = None):
+        """Refuse data of another preset or other dimensions than this checkpoint's."""
+        cfg = self.cfg
+        want = (self.preset, cfg.expression_dim, cfg.pose_dim, cfg.audio_dim)
+        got = (preset, expression_dim, pose_dim, cfg.audio_dim if audio_dim is None else audio_dim)
+        if want != got:
+            raise InputError(f"{self.source}: checkpoint is preset {want[0]} (expression {want[1]}, pose {want[2]}, "
+                             f"audio {want[3]}) but the data is {got[0]} ({got[1]}, {got[2]}, {got[3]})")
+
+    # -- generation -------------------------------------------------------------------------
+    def history_tensor(self, history: FaceMotion | None) -> torch.Tensor:
+        """The first window's history, W x d_m normalised: the last W frames, front-padded with the first."""
+        cfg = self.cfg
+        if history is None:  # neutral face: blendshapes 0, head straight (0 for every coefficient)
+            frames = np.zeros((1, cfg.motion_dim))
+        else:
+            x, r = np.asarray(history.expression, float), np.asarray(history.pose, float)
+            if x.ndim != 2 or r.ndim != 2 or x.shape[1] != cfg.expression_dim or r.shape[1] != cfg.pose_dim \
+                    or len(x) != len(r) or len(x) == 0:
+                raise InputError(f"history: expected T x {cfg.expression_dim} expression and T x {cfg.pose_dim} "
+                                 f"pose, got {x.shape} and {r.shape}")
+            frames = np.concatenate([x, r], axis=1)[-cfg.window:]
+            bad = np.argwhere(~np.isfinite(frames))
+            if len(bad):
+                raise InputError(f"history: frame {len(x) - len(frames) + bad[0][0]}, column {bad[0][1]} is not finite")
+        if history is not None and abs(history.fps - self.fps) > 1e-6:
+            raise InputError(f"history: {history.fps} fps but the checkpoint runs at {self.fps} fps")
+        frames = np.concatenate([np.repeat(frames[:1], cfg.window - len(frames), axis=0), frames])
+        return self.norm.motion(torch.as_tensor(frames, dtype=torch.float32))
+
+    def audio_tensor(self, speaker_features: np.ndarray) -> tuple[torch.Tensor, int]:
+        """Normalised features padded to whole windows (K*W x F) and the frame count T."""
+        cfg = self.cfg
+        a = np.asarray(speaker_features, dtype=np.float32)
+        if a.ndim != 2 or a.shape[1] != cfg.audio_dim:
+            raise InputError(f"speaker features: expected T x {cfg.audio_dim}, got {a.shape}")
+        t = a.shape[0]
+        if t < cfg.window:
+            raise InputError(f"speaker audio: {t} frames ({t / self.fps:.3f} s) is shorter than one window "
+                             f"of {cfg.window} frames ({cfg.window / self.fps:.3f} s)")
+        bad = np.argwhere(~np.isfinite(a))
+        if len(bad):
+            raise InputError(f"speaker features: frame {bad[0][0]}, column {bad[0][1]} is not finite")
+        k = -(-t // cfg.window)
+        a = np.concatenate([a, np.repeat(a[-1:], k * cfg.window - t, axis=0)])
+        return self.norm.audio(torch.from_numpy(a)), t
+
+    def to_motion(self, motion: torch.Tensor, gate: torch.Tensor | None) -> FaceMotion:
+        """Data units: robot blendshapes clipped to their defined range [0, 1]."""
+        m = self.norm.motion_units(motion).double().numpy()
+        d_x = self.cfg.expression_dim
+        x, r = m[:, :d_x], m[:, d_x:]
+        if self.preset == "robot":
+            x = np.clip(x, 0.0, 1.0)
+        if not (np.isfinite(x).all() and np.isfinite(r).all()):
+            raise InputError(f"{self.source}: the model produced non-finite motion (a damaged checkpoint?)")
+        return FaceMotion(x, r, self.fps, names=self.names or tuple(f"exp{i}" for i in range(d_x)),
+                          gate=None if gate is None else gate.double().numpy())
+
+    def generate(self, speaker_features: np.ndarray, fps: float | None = None, history: FaceMotion | None = None,
+                 seed: int = 0) -> FaceMotion:
+        if fps is not None and abs(float(fps) - self.fps) > 1e-6:
+            raise InputError(f"{self.source}: checkpoint runs at {self.fps} fps, the features are at {fps} fps")
+        audio, t = self.audio_tensor(speaker_features)
+        hist = self.history_tensor(history)
+        noise = window_noise(self.model, audio.shape[0] // self.cfg.window, seed)
+        motion, gate, _ = rollout(self.model, audio, hist, noise)
+        return self.to_motion(motion[:t], None if gate is None else gate[:t])
+
+
+class RealmStream:
+    """Streaming generation: `push(samples)` audio chunks, get the frames that became due.
+
+    Latency (fixed, every frame): frame k is returned by the push that brings the audio clock to
+    (k + W + 1) / fps, i.e. `latency_s` = (W + 1) / fps after the frame's start (567 ms at W = 16,
+    30 fps): W frames because a window is generated once all its audio is in (the window's
+    built-in delay), plus one frame of feature look-ahead (the feature of a frame is a Hann window
+    of 2 frame periods centred on it, so it ends half a frame after the frame; rounded up to a
+    whole frame). Frames of a computed window are held back and released on that schedule, so the
+    delay is the same for every frame rather than W..1 frames depending on its place in the window.
+    """
+
+    def __init__(self, policy: RealmPolicy, sample_rate_hz: int, history: FaceMotion | None = None,
+                 seed: int = 0):
+        from realm_sim.audio import FEATURE_DIM
+        if policy.cfg.audio_dim != FEATURE_DIM:
+            raise InputError(f"{policy.source}: streaming computes log-mel features ({FEATURE_DIM}-d); "
+                             f"this checkpoint takes {policy.cfg.audio_dim}-d features")
+        self.policy, self.sr = policy, int(sample_rate_hz)
+        self.w = policy.cfg.window
+        self.history = policy.history_tensor(history)
+        self.gen = torch.Generator().manual_seed(int(seed))
+        ratio = Fraction(self.sr) / Fraction(policy.fps).limit_denominator(10**6)  # samples per frame
+        self.period = ratio.denominator  # frames between sample-aligned frame boundaries
+        self.samples_per_period = int(ratio * self.period)
+        self.buffer = np.zeros(0, dtype=np.float32)
+        self.buffer_frame = 0  # absolute frame index where self.buffer starts (a multiple of period)
+        self.received = 0  # samples pushed so far
+        self.windows_done = 0
+        self.pending: list[FaceMotion] = []
+        self.frames_out = 0
+        self.latency_s = (self.w + 1) / policy.fps
+
+    def _features(self, k0: int, k1: int) -> np.ndarray:
+        """Features of absolute frames k0..k1-1, identical to those of the whole-clip front end."""
+        from realm_sim.audio import audio_features
+        return audio_features(self.buffer, self.sr, self.policy.fps, k1 - self.buffer_frame)[k0 - self.buffer_frame:]
+
+    def _window(self) -> FaceMotion:
+        k0 = self.windows_done * self.w
+        audio, _ = self.policy.audio_tensor(self._features(k0, k0 + self.w))
+        shape = (self.policy.cfg.window, self.policy.cfg.refine_channels)
+        noise = torch.randn(shape, generator=self.gen)[None] if self.policy.model.refiner is not None else None
+        motion, gate, self.history = rollout(self.policy.model, audio, self.history, noise)
+        self.windows_done += 1
+        # keep audio from the last sample-aligned boundary at least one frame before the next window
+        keep = max(0, ((k0 + self.w - 1) // self.period) * self.period)
+        drop = (keep - self.buffer_frame) // self.period * self.samples_per_period
+        self.buffer, self.buffer_frame = self.buffer[drop:], keep
+        return self.policy.to_motion(motion, gate)
+
+    def push(self, samples: np.ndarray) -> FaceMotion | None:
+        """Add audio (mono float samples); return the frames now due (None when there are none)."""
+        samples = np.asarray(samples, dtype=np.float32).reshape(-1)
+        if not np.all(np.isfinite(samples)):
+            raise InputError(f"audio chunk: sample {int(np.argmin(np.isfinite(samples)))} is not finite")
+        self.buffer = np.concatenate([self.buffer, samples])
+        self.received += len(samples)
+        clock_frames = self.received * self.policy.fps / self.sr  # audio clock, in frames
+        due = int(np.floor(clock_frames - self.w - 1 + 1e-9)) + 1  # frames k with k + W + 1 <= clock
+        while self.windows_done * self.w < due:  # the window of the first due frame: all its audio is in
+            self.pending.append(self._window())
+        return self._release(min(due, self.windows_done * self.w))
+
+    def _release(self, upto: int) -> FaceMotion | None:
+        if upto <= self.frames_out or not self.pending:
+            return None
+        first = self.frames_out - (self.windows_done - len(self.pending)) * self.w  # offset in pending
+        x = np.concatenate([m.expression for m in self.pending])
+        r = np.concatenate([m.pose for m in self.pending])
+        g = None if self.pending[0].gate is None else np.concatenate([m.gate for m in self.pending])
+        n = upto - self.frames_out
+        sl = slice(first, first + n)
+        out = FaceMotion(x[sl], r[sl], self.policy.fps, self.pending[0].names, None if g is None else g[sl])
+        self.frames_out = upto
+        while self.pending and (self.windows_done - len(self.pending) + 1) * self.w <= self.frames_out:
+            self.pending.pop(0)
+        return out

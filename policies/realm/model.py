@@ -1,0 +1,365 @@
+"""The REALM network: speaker encoder, reactive gated fusion, reaction decoder, stochastic refinement.
+
+Time axes (one window of W frames; the window being generated covers absolute frames t0 .. t0+W-1):
+- audio row j (keys of the fusion cross-attention) is speaker feature frame t0 + j;
+- history row i (queries) is the listener's frame t0 - W + i, the same phase one window earlier;
+  the fused context row i, the gate g_i and the output row i all stand for output frame t0 + i.
+So the causal mask j <= i lets the context of output frame t0+i see speaker frames t0 .. t0+i only,
+and the shifted-ALiBi bias -m_h |(i - j) - tau| centres that attention on speaker frame t0 + i - tau.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+PRESET_DIMS = {  # preset -> (audio feature dim, expression dim, pose dim)
+    "robot": (81, 52, 3),  # 80 log-mel + log energy; 52 ARKit blendshapes; head pitch/yaw/roll (rad)
+    "vico": (768, 64, 6),  # wav2vec2; Deep3DFaceRecon expression; rotation + translation
+    "l2l": (512, 50, 6),  # 4 mel steps x 128 bins per frame; DECA expression; head + jaw rotation
+}
+
+
+@dataclass(frozen=True)
+class RealmConfig:
+    """Widths, layer counts and ablation switches of one REALM generator."""
+
+    audio_dim: int = 81
+    expression_dim: int = 52
+    pose_dim: int = 3
+    width: int = 128  # shared latent dimension D
+    heads: int = 4
+    window: int = 16  # W frames per window
+    delay_frames: int = 8  # tau, centre of the shifted-ALiBi prior
+    alibi_slopes: tuple[float, ...] = (1 / 2, 1 / 4, 1 / 8, 1 / 16)  # m_h per head
+    speaker_layers: int = 2
+    speaker_ff: int = 128
+    fusion_ff: int = 128
+    decoder_layers: int = 3  # Transformer decoder layers; + 1 LSTM layer = 4 in all
+    decoder_ff: int = 128
+    lstm_hidden: int = 128
+    refine_channels: int = 96
+    refine_ff: int = 192
+    se_reduction: int = 4
+    discriminator_channels: int = 64
+    dropout: float = 0.1
+    # Ablation switches (paper section 4): each False removes exactly one idea.
+    gated_fusion: bool = True  # False: Z = [E_H ; C], no gate module at all
+    shifted_attention: bool = True  # False: causal mask only, no distance bias (not tau = 0)
+    refinement: bool = True  # False: the coarse output is the output
+    modulated_noise: bool = True  # False: gamma, beta are learned constants, not functions of audio
+
+    @property
+    def motion_dim(self) -> int:
+        return self.expression_dim + self.pose_dim
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["alibi_slopes"] = list(self.alibi_slopes)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RealmConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown REALM config fields: {', '.join(unknown)}")
+        d = dict(d)
+        if "alibi_slopes" in d:
+            d["alibi_slopes"] = tuple(float(s) for s in d["alibi_slopes"])
+        return cls(**d)
+
+    @classmethod
+    def for_preset(cls, preset: str, **overrides) -> "RealmConfig":
+        audio, exp, pose = PRESET_DIMS[preset]
+        return replace(cls(audio_dim=audio, expression_dim=exp, pose_dim=pose), **overrides)
+
+
+def sinusoidal_positions(length: int, width: int) -> torch.Tensor:
+    """Fixed sine/cosine positional code, length x width."""
+    pos = torch.arange(length, dtype=torch.float32)[:, None]
+    freq = torch.exp(torch.arange(0, width, 2, dtype=torch.float32) * (-math.log(10000.0) / width))
+    code = torch.zeros(length, width)
+    code[:, 0::2] = torch.sin(pos * freq)
+    code[:, 1::2] = torch.cos(pos * freq)
+    return code
+
+
+def fusion_attention_bias(cfg: RealmConfig) -> torch.Tensor:
+    """Additive cross-attention bias, heads x W x W: -m_h |(i-j) - tau| where j <= i, -inf where j > i."""
+    i = torch.arange(cfg.window)[:, None]
+    j = torch.arange(cfg.window)[None, :]
+    causal = torch.zeros(cfg.window, cfg.window).masked_fill(j > i, float("-inf"))
+    if not cfg.shifted_attention:
+        return causal.expand(cfg.heads, -1, -1).clone()
+    slopes = torch.tensor(cfg.alibi_slopes, dtype=torch.float32)[:, None, None]
+    distance = ((i - j) - cfg.delay_frames).abs().float()
+    return -slopes * distance + causal
+
+
+class Attention(nn.Module):
+    """Multi-head attention with an additive bias (heads x L x S, or None), batch first."""
+
+    def __init__(self, width: int, heads: int, dropout: float, self_attention: bool):
+        super().__init__()
+        self.heads, self.dropout, self.self_attention = heads, dropout, self_attention
+        if self_attention:
+            self.qkv = nn.Linear(width, 3 * width)
+        else:
+            self.q = nn.Linear(width, width)
+            self.kv = nn.Linear(width, 2 * width)
+        self.out = nn.Linear(width, width)
+
+    def forward(self, x: torch.Tensor, memory: torch.Tensor | None = None, bias: torch.Tensor | None = None,
+                causal: bool = False) -> torch.Tensor:
+        b, l, e = x.shape
+        split = lambda t: t.view(b, t.shape[1], self.heads, e // self.heads).transpose(1, 2)  # noqa: E731
+        if self.self_attention:
+            q, k, v = self.qkv(x).chunk(3, dim=-1)
+        else:
+            q = self.q(x)
+            k, v = self.kv(memory).chunk(2, dim=-1)
+        y = F.scaled_dot_product_attention(split(q), split(k), split(v), attn_mask=bias,
+                                           dropout_p=self.dropout if self.training else 0.0,
+                                           is_causal=causal and bias is None)
+        return self.out(y.transpose(1, 2).reshape(b, l, e))
+
+
+class FeedForward(nn.Sequential):
+    def __init__(self, width: int, hidden: int, dropout: float):
+        super().__init__(nn.Linear(width, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, width))
+
+
+class EncoderLayer(nn.Module):
+    """Transformer encoder layer (post-norm): self-attention, feed-forward."""
+
+    def __init__(self, width: int, heads: int, ff: int, dropout: float):
+        super().__init__()
+        self.attention = Attention(width, heads, dropout, self_attention=True)
+        self.ff = FeedForward(width, ff, dropout)
+        self.norm1, self.norm2 = nn.LayerNorm(width), nn.LayerNorm(width)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.norm1(x + self.drop(self.attention(x)))
+        return self.norm2(x + self.drop(self.ff(x)))
+
+
+class DecoderLayer(nn.Module):
+    """Transformer decoder layer (post-norm): self-attention, cross-attention to memory, feed-forward."""
+
+    def __init__(self, width: int, heads: int, ff: int, dropout: float):
+        super().__init__()
+        self.self_attention = Attention(width, heads, dropout, self_attention=True)
+        self.cross_attention = Attention(width, heads, dropout, self_attention=False)
+        self.ff = FeedForward(width, ff, dropout)
+        self.norm1, self.norm2, self.norm3 = nn.LayerNorm(width), nn.LayerNorm(width), nn.LayerNorm(width)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor, memory: torch.Tensor, memory_bias: torch.Tensor | None = None,
+                causal: bool = False) -> torch.Tensor:
+        x = self.norm1(x + self.drop(self.self_attention(x, causal=causal)))
+        x = self.norm2(x + self.drop(self.cross_attention(x, memory, bias=memory_bias)))
+        return self.norm3(x + self.drop(self.ff(x)))
+
+
+class SpeakerEncoder(nn.Module):
+    """Conv1D (k = 3) + GELU, sinusoidal positions, 2-layer Transformer encoder, LayerNorm: E_A."""
+
+    def __init__(self, cfg: RealmConfig):
+        super().__init__()
+        self.conv = nn.Conv1d(cfg.audio_dim, cfg.width, kernel_size=3, padding=1)
+        self.transformer = nn.Sequential(*(EncoderLayer(cfg.width, cfg.heads, cfg.speaker_ff, cfg.dropout)
+                                           for _ in range(cfg.speaker_layers)))
+        self.norm = nn.LayerNorm(cfg.width)
+        self.register_buffer("positions", sinusoidal_positions(cfg.window, cfg.width), persistent=False)
+
+    def forward(self, audio: torch.Tensor) -> torch.Tensor:  # B x W x F -> B x W x D
+        x = F.gelu(self.conv(audio.transpose(1, 2))).transpose(1, 2)
+        return self.norm(self.transformer(x + self.positions[: x.shape[1]]))
+
+
+class ReactiveFusion(nn.Module):
+    """One Transformer decoder layer (history queries, speaker memory, shifted ALiBi) and the gate."""
+
+    def __init__(self, cfg: RealmConfig):
+        super().__init__()
+        self.heads = cfg.heads
+        self.layer = DecoderLayer(cfg.width, cfg.heads, cfg.fusion_ff, cfg.dropout)
+        self.gate = nn.Sequential(nn.Linear(cfg.width, cfg.width), nn.GELU(), nn.Linear(cfg.width, 1),
+                                  nn.Sigmoid()) if cfg.gated_fusion else None
+        if self.gate is not None:
+            nn.init.zeros_(self.gate[2].bias)
+        self.register_buffer("bias", fusion_attention_bias(cfg), persistent=False)
+
+    def context(self, history: torch.Tensor, speaker: torch.Tensor) -> torch.Tensor:
+        """C_fused, B x W x D: row i attends to speaker rows j <= i only."""
+        w = history.shape[1]
+        return self.layer(history, speaker, memory_bias=self.bias[:, :w, : speaker.shape[1]])
+
+    def forward(self, history: torch.Tensor, speaker: torch.Tensor):
+        """Z (B x W x 2D, [(1-g) E_H ; g C] per frame) and the gate g (B x W, None when off)."""
+        c = self.context(history, speaker)
+        if self.gate is None:
+            return torch.cat([history, c], dim=-1), None
+        g = self.gate(c)
+        return torch.cat([(1 - g) * history, g * c], dim=-1), g.squeeze(-1)
+
+
+class ReactionDecoder(nn.Module):
+    """W learned queries, 3 Transformer decoder layers over Z, 1 LSTM layer, expression and pose heads."""
+
+    def __init__(self, cfg: RealmConfig):
+        super().__init__()
+        self.queries = nn.Parameter(torch.randn(cfg.window, cfg.width) * 0.02)
+        self.memory = nn.Linear(2 * cfg.width, cfg.width)
+        self.transformer = nn.ModuleList(DecoderLayer(cfg.width, cfg.heads, cfg.decoder_ff, cfg.dropout)
+                                         for _ in range(cfg.decoder_layers))
+        self.lstm = nn.LSTM(cfg.width, cfg.lstm_hidden, num_layers=1, batch_first=True)
+        self.expression_head = nn.Linear(cfg.lstm_hidden, cfg.expression_dim)
+        self.pose_head = nn.Linear(cfg.lstm_hidden, cfg.pose_dim)
+        for head in (self.expression_head, self.pose_head):  # start by predicting "hold the last frame"
+            nn.init.zeros_(head.weight)
+            nn.init.zeros_(head.bias)
+
+    def forward(self, z: torch.Tensor):
+        """Per-frame offsets from the last history frame: expression B x W x d_x, pose B x W x d_r."""
+        b, w = z.shape[0], z.shape[1]
+        y, memory = self.queries[:w].expand(b, -1, -1), self.memory(z)
+        for layer in self.transformer:
+            y = layer(y, memory, causal=True)
+        y, _ = self.lstm(y)
+        return self.expression_head(y), self.pose_head(y)
+
+
+class CoarseModel(nn.Module):
+    """Stage I pathway: audio + history -> coarse expression and pose, gate, speaker encoding."""
+
+    def __init__(self, cfg: RealmConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.speaker = SpeakerEncoder(cfg)
+        self.history = nn.Linear(cfg.motion_dim, cfg.width)
+        self.fusion = ReactiveFusion(cfg)
+        self.decoder = ReactionDecoder(cfg)
+        self.register_buffer("positions", sinusoidal_positions(cfg.window, cfg.width), persistent=False)
+
+    def encode_history(self, history: torch.Tensor) -> torch.Tensor:  # B x W x d_m -> E_H
+        return self.history(history) + self.positions[: history.shape[1]]
+
+    def step(self, speaker: torch.Tensor, history: torch.Tensor):
+        """One window: coarse motion B x W x d_m (normalised units) and gate B x W (or None)."""
+        z, gate = self.fusion(self.encode_history(history), speaker)
+        d_x, d_r = self.decoder(z)
+        last = history[:, -1:, :]
+        return last + torch.cat([d_x, d_r], dim=-1), gate
+
+    def forward(self, audio: torch.Tensor, history: torch.Tensor):
+        """Window-by-window rollout over K windows, each conditioned on the previous coarse window.
+
+        audio: B x K x W x F, history: B x W x d_m (the W frames before the first window).
+        Returns coarse motion B x K x W x d_m, gate B x K x W (or None), speaker encoding B x K x W x D.
+        """
+        b, k, w, f = audio.shape
+        speaker = self.speaker(audio.reshape(b * k, w, f)).reshape(b, k, w, -1)
+        motion, gates = [], []
+        for i in range(k):
+            history, gate = self.step(speaker[:, i], history)
+            motion.append(history)
+            gates.append(gate)
+        gate = None if gates[0] is None else torch.stack(gates, dim=1)
+        return torch.stack(motion, dim=1), gate, speaker
+
+
+class Refinement(nn.Module):
+    """Expression-only stochastic residual: Z^r = Z^c + beta + gamma * eps, SE, Transformer, zero output."""
+
+    def __init__(self, cfg: RealmConfig):
+        super().__init__()
+        c = cfg.refine_channels
+        self.channels = c
+        self.encoder = nn.Sequential(  # F_temp: dilated temporal convolution
+            nn.Conv1d(cfg.expression_dim, c, kernel_size=3, padding=1), nn.GELU(),
+            nn.Conv1d(c, c, kernel_size=3, padding=2, dilation=2), nn.GELU())
+        if cfg.modulated_noise:  # F_mod(E_A): per-frame gamma, beta over the latent channels
+            self.modulator = nn.Linear(cfg.width, 2 * c)
+        else:
+            self.modulator = None
+            self.gamma = nn.Parameter(torch.ones(c))
+            self.beta = nn.Parameter(torch.zeros(c))
+        hidden = max(1, c // cfg.se_reduction)
+        self.squeeze = nn.Sequential(nn.Linear(c, hidden), nn.ReLU(), nn.Linear(hidden, c), nn.Sigmoid())
+        self.transformer = EncoderLayer(c, cfg.heads, cfg.refine_ff, cfg.dropout)
+        self.output = nn.Linear(c, cfg.expression_dim)
+        nn.init.zeros_(self.output.weight)
+        nn.init.zeros_(self.output.bias)
+
+    def modulation(self, speaker: torch.Tensor):
+        """gamma, beta: N x W x C (broadcast constants when the noise is unmodulated)."""
+        if self.modulator is None:
+            shape = speaker.shape[:-1] + (self.channels,)
+            return self.gamma.expand(shape), self.beta.expand(shape)
+        return self.modulator(speaker).chunk(2, dim=-1)
+
+    def forward(self, expression: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor):
+        """Delta x, N x W x d_x, from coarse expression (N x W x d_x), E_A (N x W x D), eps (N x W x C)."""
+        z_c = self.encoder(expression.transpose(1, 2)).transpose(1, 2)
+        gamma, beta = self.modulation(speaker)
+        z_r = z_c + beta + gamma * noise
+        z_a = self.squeeze(z_r.mean(dim=1))[:, None, :] * z_r  # SE channel attention
+        return self.output(self.transformer(z_a))
+
+
+class RealmGenerator(nn.Module):
+    """The inference-time model: coarse pathway plus (optional) refinement; pose never refined."""
+
+    def __init__(self, cfg: RealmConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.coarse = CoarseModel(cfg)
+        self.refiner = Refinement(cfg) if cfg.refinement else None
+
+    def refine(self, coarse: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor | None) -> torch.Tensor:
+        """Final motion from coarse motion (... x W x d_m): expression + Delta x, pose the same tensor."""
+        if self.refiner is None:
+            return coarse
+        lead = coarse.shape[:-2]
+        w = coarse.shape[-2]
+        d_x = self.cfg.expression_dim
+        x = coarse[..., :d_x].reshape(-1, w, d_x)
+        delta = self.refiner(x, speaker.reshape(-1, w, speaker.shape[-1]), noise.reshape(-1, w, noise.shape[-1]))
+        expression = coarse[..., :d_x] + delta.reshape(*lead, w, d_x)
+        return torch.cat([expression, coarse[..., d_x:]], dim=-1)
+
+    def noise_shape(self, batch_shape: tuple[int, ...]) -> tuple[int, ...]:
+        return (*batch_shape, self.cfg.window, self.cfg.refine_channels)
+
+    def forward(self, audio: torch.Tensor, history: torch.Tensor, noise: torch.Tensor | None = None):
+        """Rollout of K windows: (motion, coarse, gate), motion and coarse B x K x W x d_m."""
+        coarse, gate, speaker = self.coarse(audio, history)
+        if self.refiner is not None and noise is None:
+            noise = torch.randn(self.noise_shape(coarse.shape[:2]))
+        return self.refine(coarse, speaker, noise), coarse, gate
+
+
+class Discriminator(nn.Module):
+    """Temporal conv discriminator on expression sequences and their frame differences (LSGAN scores)."""
+
+    def __init__(self, cfg: RealmConfig):
+        super().__init__()
+        c = cfg.discriminator_channels
+        self.net = nn.Sequential(
+            nn.Conv1d(2 * cfg.expression_dim, c, kernel_size=3, padding=1), nn.LeakyReLU(0.2),
+            nn.Conv1d(c, 2 * c, kernel_size=4, stride=2, padding=1), nn.LeakyReLU(0.2),
+            nn.Conv1d(2 * c, 2 * c, kernel_size=4, stride=2, padding=1), nn.LeakyReLU(0.2),
+            nn.Conv1d(2 * c, 1, kernel_size=3, padding=1))
+
+    def forward(self, expression: torch.Tensor) -> torch.Tensor:
+        """Patch scores B x T' for expression sequences B x T x d_x."""
+        velocity = expression[:, 1:] - expression[:, :-1]
+        x = torch.cat([expression[:, 1:], velocity], dim=-1).transpose(1, 2)
+        return self.net(x).squeeze(1)

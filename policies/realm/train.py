@@ -1,0 +1,386 @@
+"""REALM training: stage I (coarse: L1 + velocity + boundary), stage II (refinement: L1 + LSGAN), DDP-ready.
+
+Samples are segments of W history frames followed by K windows of W target frames, cut from
+the training clips; each is rolled out window by window on the model's own coarse output, as at
+inference. Losses are computed in data units with the paper's definitions (sums over dimensions,
+means over frames). Under `torchrun --nproc-per-node N` each process trains on its shard
+(DistributedSampler) with DDP (gloo on CPU, NCCL on GPU); rank 0 validates and writes files.
+The RNG is reseeded at every epoch from (seed, epoch, rank), so a checkpoint written at the end
+of an epoch (model, optimisers, schedulers, epoch) resumes bit-exactly.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, TensorDataset
+from torch.utils.data.distributed import DistributedSampler
+from tqdm import tqdm
+
+from realm_sim import metrics
+from realm_sim.errors import InputError
+from policies.realm.checkpoint import (Normalization, generator_payload, read_checkpoint, save_checkpoint)
+from policies.realm.model import Discriminator, RealmConfig, RealmGenerator
+
+LOG_COLUMNS = ("epoch", "stage", "lr", "seconds", "train_loss", "train_l1", "train_velocity", "train_boundary",
+               "train_adversarial", "train_discriminator", "val_l1_exp", "val_l1_pose", "val_fd_dfm_exp",
+               "val_var_exp", "gt_var_exp")
+
+
+@dataclass
+class TrainConfig:
+    """Training settings; `model` overrides RealmConfig fields (dimensions always come from the data)."""
+
+    model: dict = field(default_factory=dict)
+    segment_windows: int = 2  # K windows rolled out per sample
+    stride_frames: int = 8  # between segment starts within a clip
+    batch_size: int = 32  # global batch (split over processes)
+    stage1_epochs: int = 20
+    stage1_lr: float = 1e-3
+    stage2_epochs: int = 10
+    stage2_lr: float = 2e-4
+    warmup_fraction: float = 0.1
+    weight_decay: float = 1e-4
+    lambda_velocity: float = 1.0
+    lambda_boundary: float = 5.0
+    lambda_adversarial: float = 0.5
+    seed_history_prob: float = 0.25  # history = its last frame repeated, as at a clip's start
+    val_fraction: float = 0.1  # of train clips, when the data set has no "val" split
+    seed: int = 0
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise InputError(f"training config: unknown fields {', '.join(unknown)}")
+        return cls(**d)
+
+
+# -- data ------------------------------------------------------------------------------------
+def clip_arrays(clip) -> tuple[np.ndarray, np.ndarray]:
+    m = clip.listener_motion
+    return (np.asarray(clip.speaker_features, np.float32),
+            np.concatenate([np.asarray(m.expression), np.asarray(m.pose)], axis=1).astype(np.float32))
+
+
+def split_clips(dataset, val_fraction: float):
+    """(train clips, validation clips): the data set's "val" split, else a held-out tail of train."""
+    train = sorted(dataset.clips("train"), key=lambda c: c.clip_id)
+    if "val" in dataset.splits:
+        return train, dataset.clips("val")
+    n_val = max(1, round(len(train) * val_fraction)) if len(train) > 1 else 0
+    return train[:len(train) - n_val], train[len(train) - n_val:]
+
+
+def fit_normalization(clips) -> Normalization:
+    audio = np.concatenate([clip_arrays(c)[0] for c in clips]).astype(np.float64)
+    motion = np.concatenate([clip_arrays(c)[1] for c in clips]).astype(np.float64)
+    t = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+    return Normalization(t(audio.mean(0)), t(np.maximum(audio.std(0), 1e-3)), t(motion.mean(0)),
+                         t(np.maximum(motion.std(0), 1e-3)), t(motion.min(0)), t(motion.max(0)))
+
+
+def segments(clips, window: int, k: int, stride: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Audio N x (K W) x F of the target frames, motion N x (W + K W) x d_m (history then targets)."""
+    length = window * (k + 1)
+    audio, motion = [], []
+    for clip in clips:
+        a, m = clip_arrays(clip)
+        for s in range(0, len(m) - length + 1, stride):
+            audio.append(a[s + window:s + length])
+            motion.append(m[s:s + length])
+    if not audio:
+        raise InputError(f"no clip is long enough for a training segment of {length} frames")
+    return torch.from_numpy(np.stack(audio)), torch.from_numpy(np.stack(motion))
+
+
+def check_clips(clips, cfg: RealmConfig) -> None:
+    for clip in clips:
+        a, m = clip_arrays(clip)
+        if a.shape[1] != cfg.audio_dim or m.shape[1] != cfg.motion_dim or len(a) != len(m):
+            raise InputError(f"clip {clip.clip_id}: speaker features {a.shape} / motion {m.shape} do not match "
+                             f"the model ({cfg.audio_dim}-d audio, {cfg.motion_dim}-d motion, same T)")
+        if not (np.isfinite(a).all() and np.isfinite(m).all()):
+            raise InputError(f"clip {clip.clip_id}: non-finite speaker features or motion")
+
+
+# -- losses ----------------------------------------------------------------------------------
+def coarse_losses(pred: torch.Tensor, target: torch.Tensor, last: torch.Tensor, norm: Normalization):
+    """Stage I terms in data units: pred, target B x T x d_m; last: the frame before, B x 1 x d_m."""
+    rec = (pred - target).abs().sum(-1).mean()
+    vel_p = torch.diff(torch.cat([last, pred], 1), dim=1)
+    vel_g = torch.diff(torch.cat([last, target], 1), dim=1)
+    velocity = (vel_p - vel_g).pow(2).sum(-1).mean()
+    boundary = (torch.relu(norm.motion_min - pred).pow(2).sum(-1) + torch.relu(pred - norm.motion_max).pow(2).sum(-1)).mean()
+    return rec, velocity, boundary
+
+
+def lr_lambda(total_steps: int, warmup_fraction: float):
+    warmup = max(1, int(round(total_steps * warmup_fraction)))
+
+    def f(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total_steps - warmup))))
+    return f
+
+
+# -- the trainer -----------------------------------------------------------------------------
+class Trainer:
+    """Holds the model, data, optimisers and the run folder; `run()` trains to the end or `stop_after`."""
+
+    def __init__(self, dataset, config: TrainConfig, out: str | os.PathLike | None = None, resume: bool = False,
+                 progress: bool = True, threads: int = 1):
+        self.config, self.out, self.progress = config, Path(out) if out else None, progress
+        torch.set_num_threads(threads)  # small matrices: one thread per process is fastest (use torchrun for more)
+        torch.set_flush_denormal(True)  # Adam's second moments of tiny gradients are otherwise denormal (slow)
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        if self.world > 1 and not dist.is_initialized():
+            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        self.device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available()
+                                   and self.world > 1 else "cpu")
+        self.preset, self.fps = dataset.preset, float(dataset.fps)
+        train, val = split_clips(dataset, config.val_fraction)
+        if not train:
+            raise InputError("the data set has no training clips")
+        first = clip_arrays(train[0])
+        self.names = list(train[0].listener_motion.names)
+        d_x = train[0].listener_motion.expression.shape[1]
+        cfg = RealmConfig.from_dict({**config.model, "audio_dim": first[0].shape[1], "expression_dim": d_x,
+                                     "pose_dim": first[1].shape[1] - d_x})
+        check_clips(train + list(val), cfg)
+        self.cfg = cfg
+        self.total = config.stage1_epochs + (config.stage2_epochs if cfg.refinement else 0)
+        self.norm = fit_normalization(train)
+        w, k = cfg.window, config.segment_windows
+        self.train_data = TensorDataset(*segments(train, w, k, config.stride_frames))
+        self.val_data = segments(val, w, k, config.stride_frames) if val else None
+        torch.manual_seed(config.seed)
+        self.model = RealmGenerator(cfg).to(self.device)
+        self.disc = Discriminator(cfg).to(self.device) if cfg.refinement else None
+        self.epoch, self.stage = 0, 1
+        self.opt = self.sched = self.opt_d = self.sched_d = None
+        self._new_optimizers()
+        if resume:
+            self._resume()
+        elif self.out is not None and self.rank == 0:
+            if self.out.exists() and any(self.out.iterdir()):
+                raise InputError(f"{self.out}: run folder exists and is not empty (pass --resume to continue it)")
+            self.out.mkdir(parents=True, exist_ok=True)
+            (self.out / "config.json").write_text(json.dumps({"train": asdict(config), "model": cfg.to_dict()},
+                                                             indent=2))
+
+    # optimisers ---------------------------------------------------------------------------
+    def steps_per_epoch(self) -> int:
+        per_rank = math.ceil(len(self.train_data) / self.world)
+        return math.ceil(per_rank / max(1, self.config.batch_size // self.world))
+
+    def _new_optimizers(self) -> None:
+        c = self.config
+        self.stage = 1 if self.epoch < c.stage1_epochs else 2
+        epochs = c.stage1_epochs if self.stage == 1 else c.stage2_epochs
+        total = epochs * self.steps_per_epoch()
+        adamw = lambda params, lr: torch.optim.AdamW(params, lr=lr, betas=(0.9, 0.999), weight_decay=c.weight_decay)  # noqa: E731
+        if self.stage == 1:
+            self.opt = adamw(self.model.coarse.parameters(), c.stage1_lr)
+            self.opt_d = self.sched_d = None
+        else:
+            self.opt = adamw(self.model.refiner.parameters(), c.stage2_lr)
+            self.opt_d = adamw(self.disc.parameters(), c.stage2_lr)
+            self.sched_d = torch.optim.lr_scheduler.LambdaLR(self.opt_d, lr_lambda(total, c.warmup_fraction))
+        self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, lr_lambda(total, c.warmup_fraction))
+
+    # files -------------------------------------------------------------------------------------
+    def _state(self) -> dict:
+        payload = generator_payload(self.model, self.norm, self.preset, self.fps, self.names)
+        payload.update({"epoch": self.epoch, "stage": self.stage, "train_config": asdict(self.config),
+                        "optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict()})
+        if self.disc is not None:
+            payload["discriminator"] = self.disc.state_dict()
+        if self.opt_d is not None:
+            payload["optimizer_d"] = self.opt_d.state_dict()
+            payload["scheduler_d"] = self.sched_d.state_dict()
+        return payload
+
+    def _resume(self) -> None:
+        path = self.out / "checkpoint.pt"
+        data = read_checkpoint(path)
+        if data.get("train_config") != asdict(self.config):
+            raise InputError(f"{path}: the run was started with another training config")
+        self.model.load_state_dict(data["generator"])
+        if self.disc is not None:
+            self.disc.load_state_dict(data["discriminator"])
+        self.norm = Normalization.from_dict(data["norm"])
+        self.epoch = int(data["epoch"])
+        if self.epoch >= self.total:
+            return
+        self._new_optimizers()
+        if self.stage == int(data["stage"]):
+            self.opt.load_state_dict(data["optimizer"])
+            self.sched.load_state_dict(data["scheduler"])
+            if self.opt_d is not None:
+                self.opt_d.load_state_dict(data["optimizer_d"])
+                self.sched_d.load_state_dict(data["scheduler_d"])
+
+    def _write(self, row: dict) -> None:
+        if self.out is None or self.rank != 0:
+            return
+        save_checkpoint(self.out / "checkpoint.pt", self._state())
+        log = self.out / "log.csv"
+        rows = []
+        if log.exists():  # keep the rows of epochs the checkpoint covers (a resumed run rewrites the rest)
+            with open(log, newline="") as f:
+                rows = [r for r in csv.DictReader(f) if int(r["epoch"]) < row["epoch"]]
+        rows.append({k: row.get(k, "") for k in LOG_COLUMNS})
+        tmp = log.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, LOG_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        os.replace(tmp, log)
+
+    # one epoch ---------------------------------------------------------------------------------
+    def _batch_inputs(self, audio: torch.Tensor, motion: torch.Tensor, train: bool):
+        w, k = self.cfg.window, self.config.segment_windows
+        audio = self.norm.audio(audio.to(self.device)).reshape(audio.shape[0], k, w, -1)
+        motion = motion.to(self.device)
+        history = self.norm.motion(motion[:, :w])
+        if train and self.config.seed_history_prob > 0:
+            seeded = torch.rand(history.shape[0], 1, 1, device=self.device) < self.config.seed_history_prob
+            history = torch.where(seeded, history[:, -1:].expand_as(history), history)
+        return audio, history, motion[:, w:], motion[:, w - 1:w]
+
+    def _epoch(self) -> dict:
+        c, cfg = self.config, self.cfg
+        sampler = DistributedSampler(self.train_data, num_replicas=self.world, rank=self.rank, shuffle=True,
+                                     seed=c.seed)
+        sampler.set_epoch(self.epoch)
+        loader = DataLoader(self.train_data, batch_size=max(1, c.batch_size // self.world), sampler=sampler)
+        torch.manual_seed(c.seed * 1_000_003 + self.epoch * 1009 + self.rank)
+        ddp = (lambda m: DistributedDataParallel(m)) if self.world > 1 else (lambda m: m)  # noqa: E731
+        sums: dict[str, float] = {}
+        n = 0
+        d_x = cfg.expression_dim
+        if self.stage == 1:
+            self.model.coarse.train()
+            net = ddp(self.model.coarse)
+        else:
+            self.model.coarse.eval()
+            self.model.refiner.train()
+            self.disc.train()
+            net, disc = ddp(self.model.refiner), ddp(self.disc)
+        bar = tqdm(loader, desc=f"epoch {self.epoch + 1}/{self.total} (stage {self.stage})", leave=False,
+                   disable=not self.progress or self.rank != 0)
+        for audio, motion in bar:
+            audio, history, target, last = self._batch_inputs(audio, motion, train=True)
+            b = audio.shape[0]
+            if self.stage == 1:
+                coarse, _, _ = net(audio, history)
+                pred = self.norm.motion_units(coarse.reshape(b, -1, cfg.motion_dim))
+                rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
+                loss = rec + c.lambda_velocity * vel + c.lambda_boundary * bnd
+                terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
+            else:
+                with torch.no_grad():
+                    coarse, _, speaker = self.model.coarse(audio, history)
+                w = cfg.window
+                noise = torch.randn(b * c.segment_windows, w, cfg.refine_channels, device=self.device)
+                delta = net(coarse[..., :d_x].reshape(-1, w, d_x), speaker.reshape(-1, w, cfg.width), noise)
+                fake = (coarse[..., :d_x].reshape(-1, w, d_x) + delta).reshape(b, -1, d_x)  # normalised units
+                real = self.norm.motion(target)[..., :d_x]
+                scores = disc(torch.cat([real, fake.detach()]))
+                loss_d = 0.5 * (scores[:b] - 1).pow(2).mean() + 0.5 * scores[b:].pow(2).mean()
+                self.opt_d.zero_grad(set_to_none=True)
+                loss_d.backward()
+                self.opt_d.step()
+                self.sched_d.step()
+                for p in self.disc.parameters():
+                    p.requires_grad_(False)
+                adv = (self.disc(fake) - 1).pow(2).mean()
+                for p in self.disc.parameters():
+                    p.requires_grad_(True)
+                x_units = fake * self.norm.motion_std[:d_x] + self.norm.motion_mean[:d_x]
+                rec = (x_units - target[..., :d_x]).abs().sum(-1).mean()
+                loss = rec + c.lambda_adversarial * adv
+                terms = {"train_l1": rec.item(), "train_adversarial": adv.item(), "train_discriminator": loss_d.item()}
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.opt.step()
+            self.sched.step()
+            terms["train_loss"] = loss.item()
+            for key, value in terms.items():
+                sums[key] = sums.get(key, 0.0) + value * b
+            n += b
+            bar.set_postfix(loss=f"{loss.item():.4f}")
+        return {k: v / max(1, n) for k, v in sums.items()}
+
+    @torch.no_grad()
+    def validate(self) -> dict:
+        if self.val_data is None:
+            return {}
+        self.model.eval()
+        audio, motion = self.val_data
+        preds = []
+        gen = torch.Generator().manual_seed(self.config.seed)
+        for i in range(0, len(audio), 256):
+            a, h, target, _ = self._batch_inputs(audio[i:i + 256], motion[i:i + 256], train=False)
+            noise = torch.randn(self.model.noise_shape((a.shape[0], a.shape[1])), generator=gen).to(self.device) \
+                if self.model.refiner is not None else None
+            out, _, _ = self.model(a, h, noise)
+            preds.append(self.norm.motion_units(out.reshape(a.shape[0], -1, self.cfg.motion_dim)).cpu())
+        pred = torch.cat(preds).double().numpy()
+        gt = motion[:, self.cfg.window:].double().numpy()
+        d_x = self.cfg.expression_dim
+        if self.preset == "robot":
+            pred[..., :d_x] = np.clip(pred[..., :d_x], 0.0, 1.0)
+        px, gx = list(pred[..., :d_x]), list(gt[..., :d_x])
+        try:  # segments are short: the Frechet distance of frame differences pools all segments' frames
+            fd_delta = metrics.fd([np.diff(p, axis=0) for p in px], [np.diff(g, axis=0) for g in gx])
+        except metrics.FrechetError:
+            fd_delta = float("nan")
+        return {"val_l1_exp": metrics.l1(px, gx), "val_l1_pose": metrics.l1(list(pred[..., d_x:]), list(gt[..., d_x:])),
+                "val_fd_dfm_exp": fd_delta, "val_var_exp": metrics.temporal_variance(px),
+                "gt_var_exp": metrics.temporal_variance(gx)}
+
+    def run(self, stop_after: int | None = None) -> RealmGenerator:
+        """Train up to the end (or until `stop_after` epochs in all have run); returns the generator."""
+        c = self.config
+        last = self.total if stop_after is None else min(self.total, stop_after)
+        while self.epoch < last:
+            start = time.perf_counter()
+            row = self._epoch()
+            row.update({"epoch": self.epoch + 1, "stage": self.stage, "lr": self.sched.get_last_lr()[0]})
+            self.epoch += 1
+            if self.epoch == c.stage1_epochs and self.epoch < self.total:
+                self._new_optimizers()  # the checkpoint then resumes straight into stage II
+            if self.rank == 0:
+                row.update(self.validate())
+                row["seconds"] = round(time.perf_counter() - start, 2)
+                self._write(row)
+                if self.progress:
+                    tqdm.write(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                        for k, v in row.items()))
+            if self.world > 1:
+                dist.barrier()
+        if self.epoch >= self.total and self.out is not None and self.rank == 0:
+            save_checkpoint(self.out / "model.pt",
+                            generator_payload(self.model, self.norm, self.preset, self.fps, self.names))
+        return self.model.eval()
+
+
+def fit_model(dataset, config: TrainConfig, progress: bool = False) -> tuple[RealmGenerator, Normalization]:
+    """Train in memory (no run folder); returns (generator, normalisation)."""
+    trainer = Trainer(dataset, config, progress=progress)
+    return trainer.run(), trainer.norm

@@ -1,0 +1,101 @@
+"""Generate listener face motion from speaker audio with REALM or a baseline policy.
+
+Usage:
+    realm-sim generate --audio speech.wav --out motion.npz [--checkpoint CKPT] [--history MOTION.npz] [--seed 0]
+    realm-sim generate --data data/synth --split test --out runs/gen [--policy mean | --checkpoint CKPT]
+
+One clip: T = floor(duration x fps) frames of face motion (robot preset: blendshapes + head) with the
+gate per frame; no --history starts from the neutral face; no --checkpoint uses the default
+robot-preset checkpoint in assets/. Batch: one file per clip, <out>/<split>/<clip>.npz, each clip
+seeded with its first ground-truth listener frame and with seed + its index in the split.
+A --policy that needs training is fitted on the data set's train split first.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from realm_sim.errors import InputError
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--audio", help="speaker WAV (single-clip mode)")
+    parser.add_argument("--data", help="data set folder (batch mode)")
+    parser.add_argument("--split", default="test", help="split to generate in batch mode (default test)")
+    parser.add_argument("--out", required=True, help="output .npz (single clip) or folder (batch)")
+    parser.add_argument("--checkpoint", help="policy checkpoint (default: assets/realm_robot.pt)")
+    parser.add_argument("--policy", help="a registered policy name to fit on --data's train split instead")
+    parser.add_argument("--history", help="listener motion before the clip (.npz); its last W frames are used")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing output")
+
+
+def _policy(args, dataset=None):
+    from policies import load_policy, make_policy
+    from policies.realm import RealmPolicy
+
+    if args.policy and args.checkpoint:
+        raise InputError("give --policy or --checkpoint, not both")
+    if args.policy:
+        if dataset is None:
+            raise InputError("--policy NAME needs --data to fit on (or pass a saved --checkpoint)")
+        policy = make_policy(args.policy)
+        policy.fit(dataset)
+        return policy
+    if args.checkpoint:
+        return load_policy(args.checkpoint)
+    return RealmPolicy.load()
+
+
+def _check(policy, preset: str, expression_dim: int, pose_dim: int, audio_dim: int) -> None:
+    if hasattr(policy, "check_preset"):
+        policy.check_preset(preset, expression_dim, pose_dim, audio_dim)
+
+
+def run(args) -> int:
+    from realm_sim.motion import load_motion_npz, save_motion_npz
+
+    if bool(args.audio) == bool(args.data):
+        raise InputError("give either --audio WAV (one clip) or --data ROOT (batch)")
+    if args.audio:
+        from realm_sim.audio import audio_features, load_wav
+
+        out = Path(args.out)
+        if out.exists() and not args.overwrite:
+            raise InputError(f"{out}: exists (pass --overwrite to replace it)")
+        policy = _policy(args)
+        samples, rate = load_wav(args.audio)
+        features = audio_features(samples, rate, policy.fps)
+        history = load_motion_npz(args.history) if args.history else None
+        if getattr(policy, "preset", "robot") != "robot":
+            raise InputError(f"{args.checkpoint}: --audio needs a robot-preset checkpoint (log-mel features); "
+                             f"this one is {policy.preset}")
+        _check(policy, "robot", 52, 3, features.shape[1])
+        motion = policy.generate(features, policy.fps, history=history, seed=args.seed)
+        save_motion_npz(out, motion)
+        print(f"wrote {out}: {motion.frames} frames at {motion.fps:g} fps")
+        return 0
+
+    from realm_sim.atomic import output_folder
+    from realm_sim.datasets import open_dataset
+
+    dataset = open_dataset(args.data)
+    clips = dataset.clips(args.split)
+    policy = _policy(args, dataset)
+    first = clips[0]
+    _check(policy, dataset.preset, first.listener_motion.expression.shape[1], first.listener_motion.pose.shape[1],
+           first.speaker_features.shape[1])
+    target = Path(args.out) / args.split
+    with output_folder(target, overwrite=args.overwrite) as tmp:
+        for i, clip in enumerate(clips):
+            seed_frame = clip.listener_motion
+            history = type(seed_frame)(seed_frame.expression[:1], seed_frame.pose[:1], seed_frame.fps,
+                                       seed_frame.names)
+            extra = {"speaker_motion": clip.speaker_motion} if getattr(policy, "needs_speaker_motion", False) else {}
+            motion = policy.generate(clip.speaker_features, clip.fps, history=history, seed=args.seed + i, **extra)
+            if motion.frames != clip.frames:
+                raise InputError(f"policy {policy.name}: {motion.frames} frames for clip {clip.clip_id} "
+                                 f"of {clip.frames} frames")
+            save_motion_npz(tmp / f"{clip.clip_id}.npz", motion)
+    print(f"wrote {len(clips)} clips to {target}")
+    return 0

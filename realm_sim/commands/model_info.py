@@ -1,0 +1,48 @@
+"""Print the REALM generator's size: parameters per module and the compute of one forward (JSON).
+
+Usage:
+    realm-sim model-info --preset vico
+    realm-sim model-info --preset robot --config run/config.json
+    realm-sim model-info --checkpoint assets/realm_robot.pt
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from realm_sim.errors import InputError
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--preset", choices=("vico", "l2l", "robot"), default="vico",
+                        help="data dimensions (default vico: 768-d audio, 64 expression + 6 pose)")
+    parser.add_argument("--config", help="JSON with REALM model fields (or a run's config.json) to override")
+    parser.add_argument("--checkpoint", help="report the model stored in this checkpoint instead")
+
+
+def run(args) -> int:
+    from policies.realm.model import RealmConfig
+    from policies.realm.size import model_size
+
+    if args.checkpoint:
+        from policies.realm.checkpoint import read_checkpoint
+        data = read_checkpoint(args.checkpoint)
+        cfg, preset = RealmConfig.from_dict(data["config"]), data["preset"]
+    else:
+        overrides = {}
+        if args.config:
+            try:
+                overrides = json.loads(Path(args.config).read_text())
+            except (OSError, ValueError) as err:
+                raise InputError(f"{args.config}: not a readable JSON file ({err})") from None
+            overrides = overrides.get("model", overrides)
+            for key in ("audio_dim", "expression_dim", "pose_dim"):
+                overrides.pop(key, None)
+        try:
+            cfg, preset = RealmConfig.for_preset(args.preset, **overrides), args.preset
+        except TypeError as err:
+            raise InputError(f"{args.config}: {err}") from None
+    report = {"preset": preset, **model_size(cfg)}
+    print(json.dumps(report, indent=2))
+    return 0
