@@ -52,15 +52,17 @@ class Stages:
 
     seconds: dict[str, float] = field(default_factory=dict)
     cpu_seconds: dict[str, float] = field(default_factory=dict)  # this process's CPU time (all threads)
+    progress: bool = False  # show a one-step progress bar for stages without their own
 
     @contextmanager
-    def time(self, name: str):
+    def time(self, name: str, bar: bool = True):
         start, cpu = time.perf_counter(), time.process_time()
-        try:
+        with tqdm(total=1, desc=name, unit="stage", disable=not (self.progress and bar),
+                  bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}]") as shown:
             yield
-        finally:
-            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
-            self.cpu_seconds[name] = self.cpu_seconds.get(name, 0.0) + time.process_time() - cpu
+            shown.update(1)
+        self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+        self.cpu_seconds[name] = self.cpu_seconds.get(name, 0.0) + time.process_time() - cpu
 
     @property
     def total_s(self) -> float:
@@ -154,7 +156,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
 
-    stages = Stages()
+    stages = Stages(progress=progress)
     out = Path(out)
     strip_height = 2 * max(8, round(size[1] / 4))
     audio_path = Path(audio) if audio is not None else EXAMPLE_SPEECH
@@ -175,7 +177,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
         renderer = resources.enter_context(FaceRenderer(twin, camera, *size)) if video else None
         with stages.time("features"):
             features = audio_features(samples, sample_rate, fps)
-        with stages.time("generate"):
+        with stages.time("generate", bar=False):
             motion = _generate(policy, features, fps, seed, progress)
         with stages.time("ground"):
             grounded = ground(motion, spec, rules)
@@ -202,7 +204,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             if recording is not None:
                 recording.log_frame(t_s, face, camera)
 
-        with stages.time("simulate + render" if video else "simulate"):
+        with stages.time("simulate + render" if video else "simulate", bar=False):
             result = simulate(twin, grounded.command, on_frame=on_frame if video else None,
                               ticks_per_frame=grounded.ticks_per_frame, progress=progress)
         if writer is not None:
