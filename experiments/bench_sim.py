@@ -4,7 +4,8 @@ Usage:
     python experiments/bench_sim.py [--seconds 60] [--repeats 5] [--json experiments/results/bench_sim.json]
 
 Drives the twin with a smooth stream that moves every channel (a few slow sinusoids per channel,
-inside its range), `--seconds` of servo ticks, and times (a) `simulate` (servo loop at the spec's
+inside its range), `--seconds` of servo ticks, and times (0) physics alone (`mj_step` per tick, no
+commands or logging: the floor), (a) `simulate` (servo loop at the spec's
 servo rate, physics, and the in-memory log of command, achieved and force) and (b) the same plus
 writing the run folder (commands.npz, tracking.csv, summary.json with its metrics). Real-time factor
 = simulated seconds / wall seconds; the median over repeats is reported, with the best, the
@@ -67,9 +68,14 @@ def main() -> int:
     spec = twin.spec
     command = moving_stream(spec, args.seconds)
     simulate(twin, command[: int(spec.timing.servo_hz)])  # warm-up
-    loop_s, loop_cpu_s, folder_s = [], [], []
+    loop_s, loop_cpu_s, folder_s, physics_s = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):
+            twin.reset()
+            start = time.perf_counter()
+            for _ in range(len(command)):  # the floor: physics alone, no commands, no logging
+                mujoco.mj_step(twin.model, twin.data, spec.timing.steps_per_tick)
+            physics_s.append(time.perf_counter() - start)
             start, start_cpu = time.perf_counter(), time.process_time()
             result = simulate(twin, command)
             loop_s.append(time.perf_counter() - start)
@@ -84,6 +90,7 @@ def main() -> int:
         "ticks": len(command),
         "servo_hz": spec.timing.servo_hz,
         "physics_hz": spec.timing.physics_hz,
+        "rtf_physics_only_median": args.seconds / float(np.median(physics_s)),
         "rtf_simulate_median": args.seconds / float(np.median(loop_s)),
         "rtf_simulate_best": args.seconds / min(loop_s),
         "rtf_simulate_cpu_time_median": args.seconds / float(np.median(loop_cpu_s)),
