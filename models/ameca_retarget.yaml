@@ -55,10 +55,10 @@ channels:
     bias: 0.0
     add: {eyeLookUpLeft: 0.55, eyeLookUpRight: 0.55}
     subtract: {eyeLookDownLeft: 0.55, eyeLookDownRight: 0.55}
-  gaze_yaw:                  # appendix: k_phi [(lookIn_L + lookOut_R) - (lookOut_L + lookIn_R)], k = 1.15 rad
-    bias: 0.0
-    add: {eyeLookInLeft: 1.15, eyeLookOutRight: 1.15}
-    subtract: {eyeLookOutLeft: 1.15, eyeLookInRight: 1.15}
+  gaze_yaw:                  # appendix's k_phi = 1.15 rad and differential, sign flipped so that positive
+    bias: 0.0                # yaw is to the robot's left (DESIGN.md; see docs/grounding.md "Gaze yaw sign")
+    add: {eyeLookOutLeft: 1.15, eyeLookInRight: 1.15}
+    subtract: {eyeLookInLeft: 1.15, eyeLookOutRight: 1.15}
 
   head_pitch:                # appendix: q_head = diag(1, -1, 1) c_rot + b_head, b_head = 0
     bias: 0.0

@@ -71,13 +71,14 @@ def test_gaze_pitch_differential(shape, sign):
     assert q_of(eyeLookUpLeft=1.0, eyeLookUpRight=1.0)["gaze_pitch"] == pytest.approx(1.1)  # the envelope
 
 
-@pytest.mark.parametrize("shape, sign", [("eyeLookInLeft", 1), ("eyeLookOutRight", 1),
-                                         ("eyeLookOutLeft", -1), ("eyeLookInRight", -1)])
+@pytest.mark.parametrize("shape, sign", [("eyeLookOutLeft", 1), ("eyeLookInRight", 1),
+                                         ("eyeLookInLeft", -1), ("eyeLookOutRight", -1)])
 def test_gaze_yaw_differential(shape, sign):
-    """The appendix: k_phi [(lookIn_L + lookOut_R) - (lookOut_L + lookIn_R)], k_phi = 1.15 rad."""
+    """The appendix's differential with k_phi = 1.15 rad, positive when the eyes turn to the subject's
+    (the robot's) left: k_phi [(lookOut_L + lookIn_R) - (lookIn_L + lookOut_R)]."""
     assert q_of(**{shape: 1.0})["gaze_yaw"] == pytest.approx(sign * 1.15)
     # both eyes turning the same way add up; opposite (vergence) cancels
-    assert q_of(eyeLookInLeft=1.0, eyeLookOutRight=1.0)["gaze_yaw"] == pytest.approx(2.3)
+    assert q_of(eyeLookOutLeft=1.0, eyeLookInRight=1.0)["gaze_yaw"] == pytest.approx(2.3)
     assert q_of(eyeLookInLeft=1.0, eyeLookInRight=1.0)["gaze_yaw"] == pytest.approx(0.0)
 
 
