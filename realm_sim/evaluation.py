@@ -161,10 +161,10 @@ def cell(value: float | None, metric: str, block: str, std: float | None = None)
     if value is None or not math.isfinite(value):
         return "n/a"
     scale = metrics.TABLE_SCALE.get((metric, block), 1.0)
-    digits = 4 if metric in ("rpcc", "var", "fid_fm") and scale == 1.0 else 3
-    text = f"{value * scale:.{digits}f}"
+    spec = ".4g" if metric == "var" else (".4f" if metric in ("rpcc", "fid_fm") and scale == 1.0 else ".3f")
+    text = f"{value * scale:{spec}}"
     if std is not None and math.isfinite(std):
-        text += f" ± {std * scale:.{digits}f}"
+        text += f" ± {std * scale:{spec}}"
     return text
 
 
