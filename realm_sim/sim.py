@@ -4,19 +4,23 @@ Per servo tick k (time t_k = k / servo_hz) the runner reads the twin's achieved 
 joint state at t_k, as a servo loop reads its encoders before sending), sends command u_k, steps physics
 `steps_per_tick` times (zero-order hold), then reads the actuator force of the tick's last physics step
 (the force spent executing u_k). MuJoCo warnings (bad qacc, qpos, qvel, ctrl; full contact buffers) or a
-non-finite state stop the run with a `SimulationError` naming the tick and time.
+non-finite state stop the run with a `SimulationError` naming the ticks and time.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from realm_sim import render as _gl_backend  # noqa: F401  (chooses MUJOCO_GL before mujoco loads)
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
+
+if TYPE_CHECKING:
+    from realm_sim.twin import Twin
 
 _WARNING_NAMES = {int(w): name.removeprefix("mjWARN_") for name, w in mujoco.mjtWarning.__members__.items()
                   if name != "mjNWARNING"}
@@ -41,12 +45,13 @@ class SimResult:
         return int(self.command.shape[0])
 
 
-def simulate(twin, command: np.ndarray, *, on_frame: Callable[[int], None] | None = None,
+def simulate(twin: "Twin", command: np.ndarray, *, on_frame: Callable[[int], None] | None = None,
              ticks_per_frame: int | None = None, progress: bool = False) -> SimResult:
     """Reset `twin` to home and drive it with `command` (ticks x C, channel units, servo rate).
 
     `on_frame(k)` is called at the start of every `ticks_per_frame`-th tick (default: the spec's
-    servo_hz / fps), when the twin's state is at time k / fps: use it to render frame k.
+    servo_hz / fps), when the twin's state is at time k * ticks_per_frame / servo_hz (k / fps by
+    default): use it to render frame k from `twin.data`.
     """
     spec, model, data = twin.spec, twin.model, twin.data
     timing = spec.timing
@@ -101,7 +106,7 @@ class ChannelMap:
     twin's own per-tick methods give the same numbers, so the two cannot drift apart.
     """
 
-    def __init__(self, twin):
+    def __init__(self, twin: "Twin"):
         model = twin.model
         act, chan, scale, offset = [], [], [], []
         for k, channel in enumerate(twin.spec.channels):
@@ -138,7 +143,8 @@ class ChannelMap:
         pick = np.abs(grouped).argmax(axis=2)[..., None]
         return np.take_along_axis(grouped, pick, axis=2)[..., 0]
 
-    def check_against(self, twin) -> None:
+    def check_against(self, twin: "Twin") -> None:
+        """Raise RuntimeError unless the Twin's own methods give these maps' numbers at its current state."""
         data = twin.data
         probe = np.array([data.qpos]), np.array([data.actuator_force])
         ours = self.achieved(probe[0])[0], self.force(probe[1])[0]
