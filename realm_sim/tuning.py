@@ -310,13 +310,18 @@ def blink_probe(fps: float = constants.DEFAULT_FPS) -> FaceMotion:
     return motion
 
 
+def nod_pitch_rad(time_s: np.ndarray) -> np.ndarray:
+    """The nod probe's head pitch at `time_s`: NOD_CYCLES periods of NOD_AMPLITUDE_RAD · sin(2π f t) between rests."""
+    t = np.asarray(time_s, dtype=float) - PROBE_REST_S
+    inside = (t >= 0) & (t <= NOD_CYCLES / NOD_FREQUENCY_HZ)
+    return np.where(inside, NOD_AMPLITUDE_RAD * np.sin(2 * np.pi * NOD_FREQUENCY_HZ * t), 0.0)
+
+
 def nod_probe(fps: float = constants.DEFAULT_FPS) -> FaceMotion:
-    """A head nod: pitch NOD_AMPLITUDE_RAD · sin(2π NOD_FREQUENCY_HZ t) for NOD_CYCLES periods between rests."""
-    nod_s = NOD_CYCLES / NOD_FREQUENCY_HZ
-    frames = int(round((2 * PROBE_REST_S + nod_s) * fps))
-    t = np.arange(frames) / fps - PROBE_REST_S
+    """A head nod (`nod_pitch_rad`) sampled at the frame times."""
+    frames = int(round((2 * PROBE_REST_S + NOD_CYCLES / NOD_FREQUENCY_HZ) * fps))
     motion = neutral_motion(frames, fps)
-    motion.pose[:, 0] = np.where((t >= 0) & (t <= nod_s), NOD_AMPLITUDE_RAD * np.sin(2 * np.pi * NOD_FREQUENCY_HZ * t), 0.0)
+    motion.pose[:, 0] = nod_pitch_rad(np.arange(frames) / fps)
     return motion
 
 
@@ -482,9 +487,9 @@ def probe_fidelity(spec: ChannelSpec, rules=None, twin=None) -> dict:
     """Blink travel and nod amplitude and lag kept in the twin's achieved state, and whether they pass.
 
     Blink: share of the upper lids' travel (from q0 to the retargeted, unsmoothed closed value) that the
-    achieved lids keep (the lower of the two eyes). Nod: the amplitude of a sinusoid fitted to the
-    achieved head pitch after the first cycle, over NOD_AMPLITUDE_RAD, and the lag of the achieved
-    pitch behind the target stream (`runlog.lag_s`).
+    achieved lids keep (the lower of the two eyes). Nod: a sinusoid at the nod's frequency fitted to
+    the achieved head pitch after the first cycle; its amplitude over NOD_AMPLITUDE_RAD, and its phase
+    behind the input nod as a lag in ms.
     """
     twin = twin if twin is not None else Twin(spec)
     out = {}
@@ -508,9 +513,16 @@ def probe_fidelity(spec: ChannelSpec, rules=None, twin=None) -> dict:
         steady = (t >= 1.0 / NOD_FREQUENCY_HZ) & (t <= NOD_CYCLES / NOD_FREQUENCY_HZ)
         w = 2 * np.pi * NOD_FREQUENCY_HZ * t[steady]
         basis = np.column_stack([np.ones_like(w), np.sin(w), np.cos(w)])
-        coef = np.linalg.lstsq(basis, result.achieved[steady, j], rcond=None)[0]
-        out["nod_amplitude"] = float(np.hypot(coef[1], coef[2]) / NOD_AMPLITUDE_RAD)
-        out["nod_lag_ms"] = 1e3 * runlog.lag_s(grounded.target[:, j], result.achieved[:, j], result.servo_hz)
+        _, b, c = np.linalg.lstsq(basis, result.achieved[steady, j], rcond=None)[0]
+        # A sin(w (t - lag)) = A cos(w lag) sin(w t) - A sin(w lag) cos(w t); the phase gives the lag
+        # modulo one period, the cross-correlation over the whole probe (rests included) which period.
+        period_s = 1.0 / NOD_FREQUENCY_HZ
+        phase_lag_s = np.arctan2(-c, b) / (2 * np.pi) * period_s
+        coarse_s = runlog.lag_s(spec[NOD_CHANNEL].q0 + nod_pitch_rad(result.time_s), result.achieved[:, j],
+                                result.servo_hz, max_lag_s=period_s)
+        lag_s = phase_lag_s + period_s * np.round((coarse_s - phase_lag_s) / period_s)
+        out["nod_amplitude"] = float(np.hypot(b, c) / NOD_AMPLITUDE_RAD)
+        out["nod_lag_ms"] = float(1e3 * lag_s)
     else:
         out["nod_amplitude"] = out["nod_lag_ms"] = None
     out["passed"] = bool((out["blink_travel"] is None or out["blink_travel"] >= BLINK_TRAVEL_MIN)
@@ -657,7 +669,8 @@ def choose(rows: list[dict], channels: tuple[str, ...]) -> dict:
     Among feasible settings (fidelity probes pass, no force beyond forcerange, no more overshoots than
     the current spec, blinks kept), the Pareto front of tracking rmse against achieved jerk; the
     recommendation is the front's knee: the point nearest the ideal (best rmse, least jerk) with both
-    axes scaled to the front's range (ties go to the current spec).
+    axes scaled to the front's range (ties go to the current spec). A group the motions do not move
+    (no channel with a lag, see runlog) keeps its current values.
     """
     current = rows[0]
     for row in rows:
@@ -665,6 +678,10 @@ def choose(rows: list[dict], channels: tuple[str, ...]) -> dict:
         row["feasible"], row["infeasible_because"] = not reasons, "; ".join(reasons) or None
         row["pareto"] = row["recommended"] = False
     feasible = [r for r in rows if r["feasible"]]
+    if current["status"] == "ok" and current["lag_ms"] is None:
+        current["recommended"] = True
+        return {"row": current, "front": [], "feasible": len(feasible),
+                "why": "kept the current values: the motions do not move this group's channels"}
     if not feasible:
         current["recommended"] = True
         return {"row": current, "front": [], "feasible": 0,
@@ -676,10 +693,10 @@ def choose(rows: list[dict], channels: tuple[str, ...]) -> dict:
         r["pareto"] = True
     chosen = front[knee_index(np.array([[r[m] for m in OBJECTIVES] for r in front], dtype=float))]
     chosen["recommended"] = True
-    return {"row": chosen, "front": front, "feasible": len(feasible), "why": _why(chosen, current, len(front), len(feasible))}
+    return {"row": chosen, "front": front, "feasible": len(feasible), "why": _why(chosen, current, len(front), len(feasible), channels)}
 
 
-def _why(chosen: dict, current: dict, n_front: int, n_feasible: int) -> str:
+def _why(chosen: dict, current: dict, n_front: int, n_feasible: int, channels: tuple[str, ...]) -> str:
     head = ("kept the current values" if chosen["current"] else chosen["label"].split(": ", 1)[1])
     text = f"{head}: knee of the rmse-jerk front ({n_front} of {n_feasible} feasible settings on it); "
 
@@ -692,10 +709,10 @@ def _why(chosen: dict, current: dict, n_front: int, n_feasible: int) -> str:
              f"jerk {chosen['jerk']:.3g} span/s^3{change('jerk')}")
     if chosen["peak_force_ratio"] is not None:
         text += f", peak force {chosen['peak_force_ratio']:.2f} of forcerange"
-    if chosen["blink_travel"] is not None:
-        text += f"; blink travel {chosen['blink_travel']:.0%}"
-    if chosen["nod_amplitude"] is not None:
-        text += f", nod {chosen['nod_amplitude']:.0%} at {chosen['nod_lag_ms']:.0f} ms lag"
+    if set(channels) & set(BLINK_CHANNELS) and chosen["blink_travel"] is not None:
+        text += f"; blink probe keeps {chosen['blink_travel']:.0%} of the lid travel"
+    if NOD_CHANNEL in channels and chosen["nod_amplitude"] is not None:
+        text += f"; nod probe keeps {chosen['nod_amplitude']:.0%} of the amplitude at {chosen['nod_lag_ms']:.0f} ms lag"
     return text
 
 
