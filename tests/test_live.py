@@ -1,0 +1,318 @@
+"""`realm-sim live`: streaming against the offline path, an injected stall, stdin PCM, bad input, the live view."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from realm_sim import constants, live
+from realm_sim.audio import audio_features, load_wav, save_wav
+from realm_sim.cli import main
+from realm_sim.errors import InputError
+from realm_sim.runlog import count_violations, load_commands
+from realm_sim.spec import load_spec
+
+SECONDS = 4.0
+FPS = 30.0
+
+
+def _checkpoint(path, samples, rate, audio_dim=None, preset="robot"):
+    """A randomly initialised REALM checkpoint whose output moves smoothly (a listener's slow drift).
+
+    The output heads start at zero (the model would hold the neutral face), so they get small random
+    weights; normalisation from the test audio's own features."""
+    from policies.realm.checkpoint import Normalization, generator_payload, save_checkpoint
+    from policies.realm.model import RealmConfig, RealmGenerator
+
+    torch.manual_seed(0)
+    overrides = {} if audio_dim is None else {"audio_dim": audio_dim}
+    cfg = RealmConfig.for_preset(preset, **overrides)
+    model = RealmGenerator(cfg).eval()
+    with torch.no_grad():
+        for head in (model.coarse.decoder.expression_head, model.coarse.decoder.pose_head):
+            head.weight.normal_(0.0, 0.05)
+        model.coarse.decoder.queries.normal_(0.0, 0.02)
+    features = torch.from_numpy(audio_features(samples, rate, FPS))
+    if cfg.audio_dim != features.shape[1]:
+        features = torch.zeros(2, cfg.audio_dim)
+    d_x, d = cfg.expression_dim, cfg.motion_dim
+    mean = torch.cat([torch.full((d_x,), 0.15), torch.zeros(d - d_x)])
+    std = torch.cat([torch.full((d_x,), 0.1), torch.full((d - d_x,), 0.05)])
+    norm = Normalization(features.mean(0), features.std(0) + 1e-3, mean, std, torch.zeros(d), torch.ones(d))
+    names = list(constants.ARKIT_BLENDSHAPES) if preset == "robot" else [f"exp{i}" for i in range(d_x)]
+    save_checkpoint(path, generator_payload(model, norm, preset, FPS, names))
+    return path
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("live")
+    samples, rate = load_wav(constants.ASSETS_DIR / "example_speech.wav")
+    samples = samples[: int(SECONDS * rate)]
+    save_wav(root / "speech.wav", samples, rate)
+    samples, rate = load_wav(root / "speech.wav")  # as 16-bit PCM, like every source sees it
+    return {"root": root, "wav": root / "speech.wav", "samples": samples, "rate": rate,
+            "ckpt": _checkpoint(root / "realm.pt", samples, rate)}
+
+
+@pytest.fixture(scope="module")
+def fast_run(files):
+    out = files["root"] / "fast"
+    assert main(["live", "--audio", str(files["wav"]), "--checkpoint", str(files["ckpt"]), "--out", str(out),
+                 "--as-fast-as-possible"]) == 0
+    return out
+
+
+def _policy(files):
+    from policies.realm.inference import RealmPolicy
+
+    return RealmPolicy.load(files["ckpt"])
+
+
+def test_live_as_fast_as_possible_matches_the_offline_path(files, fast_run):
+    from realm_sim.grounding import ground
+    from realm_sim.motion import load_motion_npz
+
+    spec = load_spec()
+    for name in ("commands.npz", "tracking.csv", "summary.json", "motion.npz", "latency.json"):
+        assert (fast_run / name).is_file(), name
+    summary = json.loads((fast_run / "summary.json").read_text())
+    assert summary["limit_violations"] == 0 and summary["rate_violations"] == 0  # runlog's own count
+    commands = load_commands(fast_run / "commands.npz", spec)  # refuses anything out of range
+
+    policy = _policy(files)
+    offline_motion = policy.generate(audio_features(files["samples"], files["rate"], FPS), FPS, seed=0)
+    offline = ground(offline_motion, spec)
+    frames = math.floor(SECONDS * FPS)
+    assert offline.command.shape == commands.shape == (frames * 10, len(spec))  # same length
+
+    # The model's frames are the offline rollout's, except the last window (offline pads its features with
+    # the last frame's, the stream with the silence that follows the clip).
+    motion = load_motion_npz(fast_run / "motion.npz")
+    w = policy.cfg.window
+    whole = frames // w * w
+    np.testing.assert_allclose(motion.blendshapes[:whole], offline_motion.blendshapes[:whole], atol=1e-5)
+    np.testing.assert_allclose(motion.head[:whole], offline_motion.head[:whole], atol=1e-5)
+
+    # Close once past the calibration second: causal vs centred Savitzky–Golay (the causal fit ends at the
+    # newest frame, so it lags and overshoots a little where the centred one interpolates), and the online
+    # reference (a running mean until frame N, then the mean of N causally smoothed frames).
+    span = spec.vector("q_max") - spec.vector("q_min")
+    error = np.abs(commands - offline.command)[30 * 10:] / span
+    assert error.max() < 0.03, (error.max(), spec.names[int(error.max(axis=0).argmax())])
+    assert np.sqrt((error ** 2).mean(axis=0)).max() < 0.01
+    assert (np.ptp(offline.command, axis=0) / span).max() > 0.1  # the comparison is not of a still face
+
+    latency = json.loads((fast_run / "latency.json").read_text())
+    assert latency["mode"] == "as-fast-as-possible" and latency["clock"] == "virtual"
+    assert latency["frames"] == frames and latency["deadline_misses"] == 0 and latency["late_frames_dropped"] == 0
+    assert latency["model_latency_s"] == pytest.approx((w + 1) / FPS)
+    # On the virtual clock the latency is the schedule's: margin less the chunk's overhang past the release time.
+    lat = latency["latency_s"]
+    assert lat["count"] == frames and 0.06 - 0.02 - 1e-9 <= lat["median"] <= lat["p99"] <= lat["max"] <= 0.06 + 1e-9
+    assert latency["audio_to_motion_s"]["max"] == pytest.approx((w + 1) / FPS + 0.06)
+    assert len(latency["per_frame"]["latency_s"]) == frames
+
+
+def _expected_misses(files, policy, delay_at: int, delay_s: float, config: live.LiveConfig):
+    """Frames whose releasing chunk arrives after their slot, from the schedule's definition."""
+    rate, n = files["rate"], live.chunk_samples(config.chunk_s, files["rate"])
+    w = policy.cfg.window
+    chunks = -(-len(files["samples"]) // n)
+    available = np.minimum(np.arange(1, chunks + 1) * n, len(files["samples"])) / rate
+    available[delay_at] += delay_s
+    available = np.maximum.accumulate(available)
+    frames = math.floor(SECONDS * FPS)
+    dt = 1 / 300
+    misses = []
+    for k in range(frames):
+        chunk = math.ceil(round((k + w + 1) / FPS * rate, 6) / n) - 1
+        due = (w + 1) / FPS + config.margin_s + k * 10 * dt
+        if chunk < chunks and available[chunk] > due:
+            misses.append(k)
+    return misses
+
+
+def test_a_stalled_chunk_becomes_held_targets_and_counted_misses(files, tmp_path):
+    from realm_sim.twin import Twin
+
+    spec = load_spec()
+    policy = _policy(files)
+    config = live.LiveConfig()
+    delay_at, delay_s = 100, 0.41  # chunk 100 (audio 2.00-2.02 s) arrives 410 ms late: ~12 frame deadlines
+    source = live.WavSource(files["samples"], files["rate"], config.chunk_s, delays_s={delay_at: delay_s})
+    result = live.run_live(policy, source, spec, live.VirtualClock(), config)
+    lat = result.latency
+    expected = _expected_misses(files, policy, delay_at, delay_s, config)
+    assert len(expected) >= 10
+    assert lat["missed_frames"] == expected and lat["deadline_misses"] == len(expected)
+    assert lat["late_frames_dropped"] == len(expected)  # each missed frame came later and was dropped
+    assert result.frames == math.floor(SECONDS * FPS)  # then it resumed to the end
+    assert all(lat["per_frame"]["first_tick_s"][k] is None for k in expected)
+
+    # Held: the target stays at the last frame's before the stall, and the command comes to rest there.
+    first, last = expected[0] * 10, (expected[-1] + 1) * 10
+    held = result.target[first:last]
+    assert np.array_equal(held, np.repeat(result.target[first - 1][None], last - first, axis=0))
+    velocity = np.abs(np.diff(result.sim.command[first - 1:last], axis=0)) * 300
+    assert (velocity[-1] <= 0.05 * spec.vector("v_max") + 1e-9).all()
+    assert (velocity[-1] <= velocity[0] + 1e-9).all()
+
+    # No jump into or out of the hold, nothing outside the limits: runlog's independent counter.
+    violations = count_violations(result.sim.command, spec, 300.0, start=spec.vector("q0"))
+    assert (violations.limit, violations.rate) == (0, 0), violations.first
+    assert result.guard_count == 0
+    summary = live.write_live_run(tmp_path, result, spec, Twin(spec).force_limit(), source="stalled")
+    assert summary["limit_violations"] == 0 and summary["rate_violations"] == 0
+    assert json.loads((tmp_path / "latency.json").read_text())["deadline_misses"] == len(expected)
+
+
+def test_a_stall_longer_than_the_timeout_ends_the_run_cleanly(files, tmp_path):
+    spec = load_spec()
+    config = live.LiveConfig(stall_timeout_s=0.5)
+    samples = files["samples"][: int(2.5 * files["rate"])]
+    source = live.WavSource(samples, files["rate"], config.chunk_s, delays_s={50: 5.0})  # stops at 1.0 s
+    result = live.run_live(_policy(files), source, spec, live.VirtualClock(), config)
+    assert result.ended.startswith("input stalled")
+    assert 0 < result.frames < math.floor(2.5 * FPS) and result.sim.ticks == 10 * result.frames
+    assert result.latency["deadline_misses"] > 0
+    violations = count_violations(result.sim.command, spec, 300.0, start=spec.vector("q0"))
+    assert (violations.limit, violations.rate) == (0, 0)
+
+
+def _pipe(data: bytes):
+    """A readable binary pipe fed with `data` by a thread."""
+    read_fd, write_fd = os.pipe()
+
+    def feed():
+        try:
+            with os.fdopen(write_fd, "wb") as w:
+                w.write(data)
+        except BrokenPipeError:  # the reader refused the stream and closed it
+            pass
+
+    threading.Thread(target=feed, daemon=True).start()
+    return os.fdopen(read_fd, "rb")
+
+
+def test_stdin_pcm_with_a_matching_wav_header_gives_the_wav_runs_commands(files, fast_run):
+    spec = load_spec()
+    clock = live.VirtualClock()
+    with _pipe(files["wav"].read_bytes()) as stream:
+        source = live.PcmSource(stream, files["rate"], clock, paced_by_arrival=False)
+        result = live.run_live(_policy(files), source, spec, clock, live.LiveConfig())
+    np.testing.assert_array_equal(result.sim.command, load_commands(fast_run / "commands.npz", spec))
+
+
+def test_raw_stdin_pcm_runs_and_bad_pcm_is_refused(files, tmp_path):
+    spec = load_spec()
+    pcm = np.round(files["samples"][: int(1.0 * files["rate"])] * 32768).clip(-32768, 32767).astype("<i2")
+    clock = live.VirtualClock()
+    with _pipe(pcm.tobytes() + b"\x01") as stream:  # a trailing half sample is dropped
+        result = live.run_live(_policy(files), live.PcmSource(stream, files["rate"], clock, paced_by_arrival=False),
+                               spec, clock, live.LiveConfig())
+    assert result.frames == 30 and result.latency["deadline_misses"] == 0
+
+    with _pipe(files["wav"].read_bytes()) as stream:  # a WAV header whose rate is not the flag's
+        with pytest.raises(InputError, match="WAV header at 16000 Hz, but --stdin-pcm says 48000 Hz"):
+            live.run_live(_policy(files), live.PcmSource(stream, 48000, clock, paced_by_arrival=False),
+                          spec, clock, live.LiveConfig())
+    with _pipe(b"") as stream:
+        with pytest.raises(InputError, match="no audio arrived"):
+            live.run_live(_policy(files), live.PcmSource(stream, 16000, clock, paced_by_arrival=False),
+                          spec, clock, live.LiveConfig())
+    with pytest.raises(InputError, match="outside"):
+        live.PcmSource(_pipe(b""), 100, clock)
+
+
+def test_checkpoints_without_a_streaming_mode_are_refused(files, tmp_path, capsys):
+    wav2vec = _checkpoint(tmp_path / "wav2vec.pt", files["samples"], files["rate"], audio_dim=768)
+    vico = _checkpoint(tmp_path / "vico.pt", files["samples"], files["rate"], preset="vico")
+    cases = [(wav2vec, "no streaming mode"), (vico, "preset vico"), (tmp_path / "none.pt", "checkpoint not found")]
+    for checkpoint, message in cases:
+        out = tmp_path / "out"
+        assert main(["live", "--audio", str(files["wav"]), "--checkpoint", str(checkpoint), "--out", str(out),
+                     "--as-fast-as-possible"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+        assert not out.exists()
+    existing = tmp_path / "existing"
+    existing.mkdir()
+    (existing / "keep.txt").write_text("mine")
+    assert main(["live", "--audio", str(files["wav"]), "--checkpoint", str(files["ckpt"]), "--out", str(existing)]) == 2
+    assert "--overwrite" in capsys.readouterr().err and (existing / "keep.txt").read_text() == "mine"
+
+
+def test_realtime_run_is_paced_by_the_wall_clock(files, tmp_path):
+    spec = load_spec()
+    seconds = 1.5
+    source = live.WavSource(files["samples"][: int(seconds * files["rate"])], files["rate"])
+    started = time.perf_counter()
+    result = live.run_live(_policy(files), source, spec, live.RealClock(), live.LiveConfig())
+    wall = time.perf_counter() - started
+    lat = result.latency
+    assert lat["mode"] == "realtime" and lat["clock"] == "wall" and result.frames == 45
+    # The last frame plays at 45/30 s + the built-in delay + margin, on the wall clock.
+    assert wall >= seconds + lat["model_latency_s"] + lat["margin_s"] - 0.05
+    assert lat["latency_s"]["count"] + lat["deadline_misses"] == 45 and lat["latency_s"]["median"] > 0
+    violations = count_violations(result.sim.command, spec, 300.0, start=spec.vector("q0"))
+    assert (violations.limit, violations.rate) == (0, 0)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """Local addresses (hex, as /proc/net/tcp writes them) listening on `port`."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        if os.path.exists(table):
+            for line in open(table).read().splitlines()[1:]:
+                local, state = line.split()[1], line.split()[3]
+                address, hex_port = local.split(":")
+                if state == "0A" and int(hex_port, 16) == port:
+                    found.add(address)
+    return found
+
+
+def test_rerun_view_serves_on_loopback_only_and_stops(files):
+    from realm_sim.twin import Twin
+
+    port = _free_port()
+    view = live.LiveView(Twin(load_spec()), port, size=(64, 48))
+    try:
+        deadline = time.monotonic() + 5
+        while not _listening_addresses(port) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _listening_addresses(port) == {"0100007F"}  # 127.0.0.1, nothing else
+        with socket.create_connection(("127.0.0.1", port), timeout=2):
+            pass
+        view.frame(0.0)
+        view.status(0.0, 0.05, 0)
+        with pytest.raises(InputError, match="cannot serve"):
+            live.LiveView(Twin(load_spec()), port)
+    finally:
+        view.close()
+    deadline = time.monotonic() + 5
+    while _listening_addresses(port) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _listening_addresses(port)
+
+
+def test_live_run_with_the_view(files, tmp_path):
+    spec = load_spec()
+    source = live.WavSource(files["samples"][: int(1.0 * files["rate"])], files["rate"])
+    result = live.run_live(_policy(files), source, spec, live.VirtualClock(), live.LiveConfig(),
+                           view_port=_free_port(), view_size=(64, 48))
+    assert result.frames == 30 and result.latency["video_frames_rendered"] == 30
