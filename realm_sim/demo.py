@@ -155,13 +155,14 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     from realm_sim.sim import simulate
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
+    from threadpoolctl import threadpool_limits
 
     stages = Stages(progress=progress)
     out = Path(out)
     strip_height = 2 * max(8, round(size[1] / 4))
     audio_path = Path(audio) if audio is not None else EXAMPLE_SPEECH
     # Every input first: a bad file fails here, in a second, not after minutes of work.
-    with stages.time("load"):
+    with stages.time("load", bar=False):  # no bar: an input error stays one line
         check_writable(out, overwrite, "output folder")
         samples, sample_rate = load_wav(audio_path)
         spec = load_spec(spec_path) if spec_path is not None else load_spec()
@@ -174,6 +175,8 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
 
     # Resources close (and a partial video is discarded) before the folder is renamed or removed.
     with output_folder(out, overwrite=overwrite) as tmp, ExitStack() as resources:
+        # One BLAS thread: the small FFTs and matrix products here lose time to thread hand-offs.
+        resources.enter_context(threadpool_limits(1))
         renderer = resources.enter_context(FaceRenderer(twin, camera, *size)) if video else None
         with stages.time("features"):
             features = audio_features(samples, sample_rate, fps)

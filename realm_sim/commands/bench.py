@@ -148,9 +148,11 @@ def bench_stream(policy, samples: np.ndarray, rate: int, fps: float) -> dict:
     from policies.realm.inference import RealmStream
     from realm_sim.demo import torch_threads
 
+    from threadpoolctl import threadpool_limits
+
     chunk = int(round(rate / fps))
     times = []
-    with torch_threads(1):
+    with torch_threads(1), threadpool_limits(1):  # as `realm-sim live` runs the stream
         warm = RealmStream(policy, rate)
         for start in range(0, min(len(samples), 2 * rate), chunk):  # warm-up: two seconds, untimed
             warm.push(samples[start:start + chunk])
@@ -291,7 +293,7 @@ def format_table(r: dict, batch: int) -> str:
     model_row(f"REALM, {batch} clips batched, 1 torch thread", "batched_1thread", True)
     model_row(f"REALM, {batch} clips batched, {threads} torch threads", "batched", False)
     s = r["stream"]
-    rows.append(("REALM streaming: compute per pushed frame, median / p99 / max (1 thread)",
+    rows.append(("REALM streaming: compute per pushed frame, median / p99 / max (1 thread, as `live`)",
                  f"{s['push_median_ms']:.2f} / {s['push_p99_ms']:.1f} / {s['push_max_ms']:.1f} ms "
                  f"({s['real_time_factor']:.0f}×)", f"{s['cpu_real_time_factor']:.0f}×", None,
                  (s["real_time_factor"], s["cpu_real_time_factor"])))
