@@ -46,6 +46,9 @@ def run(args) -> int:
     spec = load_spec(args.spec) if args.spec is not None else load_spec()
     rules = load_rules(args.rules, channels=spec.names) if args.rules is not None else None
     motions = [read_face_motion(p) for p in args.motions]
+    for path, motion in zip(args.motions, motions):
+        if not motion.is_robot_preset:
+            raise InputError(f"{path}: not the robot preset (52 ARKit blendshapes + head): the twin cannot play it")
     frames = render_panels(motions, labels, args.out, audio=args.audio, spec=spec, rules=rules,
                            camera=args.camera, size=size, progress=True)
     print(f"{args.out}: {len(motions)} panels of {size[0]}x{size[1]}, {frames} frames")
