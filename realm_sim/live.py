@@ -36,7 +36,7 @@ import queue
 import struct
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 from typing import BinaryIO
@@ -184,7 +184,7 @@ class PcmSource:
         try:
             first = True
             while not self._stop.is_set():
-                data = read(want - len(buffer) if len(buffer) < want else want)
+                data = read(want - len(buffer))
                 if not data:
                     break
                 buffer += data
@@ -386,7 +386,6 @@ class LiveResult:
     guard_count: int
     ended: str
     frames: int  # frame slots played
-    extra: dict = field(default_factory=dict)
 
 
 def _stats(values) -> dict:

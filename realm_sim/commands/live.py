@@ -31,7 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="REALM robot-preset checkpoint (default: assets/realm_robot.pt)")
     parser.add_argument("--spec", type=Path, default=constants.CHANNEL_SPEC, help="channel spec (YAML)")
-    parser.add_argument("--rules", type=Path, default=None, help="retargeting rules (default: models/ameca_retarget.yaml)")
+    parser.add_argument("--rules", type=Path, default=None,
+                        help="retargeting rules (default: models/ameca_retarget.yaml)")
     parser.add_argument("--out", type=Path, required=True, help="run folder to write")
     parser.add_argument("--chunk-ms", type=float, default=20.0, help="audio chunk length (default 20 ms)")
     parser.add_argument("--margin-ms", type=float, default=60.0,
