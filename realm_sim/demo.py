@@ -25,6 +25,7 @@ from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
 
 VIDEO_FILE = "video.mp4"
+STILL_FILE = "still.png"  # the video frame in the middle of the clip (for a README or a report)
 # The audio track is written this much longer than the video: ffmpeg's -shortest (VideoWriter) then ends
 # the file with the video's last frame; an audio track exactly as long as the video loses that frame.
 AUDIO_TAIL_S = 0.1
@@ -146,7 +147,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
              camera: str = "front", progress: bool = True) -> DemoResult:
     """Speech (WAV; default: the bundled example) to a run folder with motion, commands, tracking and
     summary and (by default) a video: the face, and under it a strip half the face's height."""
-    from realm_sim.render import FaceRenderer, VideoWriter  # first: it picks the GL backend before mujoco loads
+    from realm_sim.render import FaceRenderer, VideoWriter, write_png  # first: picks the GL backend
 
     from realm_sim.audio import audio_features, load_wav
     from realm_sim.grounding import ground
@@ -199,11 +200,16 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             recording = resources.enter_context(RunRecording(tmp / RECORDING_FILE))
         key_index = [spec.index(t.label) for t in strip.traces] if strip is not None else []
 
+        still = {}
+
         def on_frame(k: int) -> None:
             t_s = k / fps
             face = renderer.render()
             strip.add_achieved(t_s, twin.achieved()[key_index])
-            writer.write(np.concatenate([face, strip.frame(t_s)], axis=0))
+            frame = np.concatenate([face, strip.frame(t_s)], axis=0)
+            writer.write(frame)
+            if k == motion.frames // 2:
+                still["frame"] = frame
             if recording is not None:
                 recording.log_frame(t_s, face, camera)
 
@@ -214,7 +220,8 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             with stages.time("encode"):
                 writer.close()
             track.unlink()
-            files["video"] = out / VIDEO_FILE
+            write_png(tmp / STILL_FILE, still["frame"])
+            files["video"], files["still"] = out / VIDEO_FILE, out / STILL_FILE
         with stages.time("write run folder"):
             summary = write_run(tmp, result, spec, fps=fps, force_limit=twin.force_limit(),
                                 target=grounded.target, saturated=grounded.saturated, motion=motion,

@@ -47,8 +47,8 @@ def demo_run(speech, tmp_path_factory):
 def test_demo_writes_every_output(demo_run, capsys):
     out = demo_run
     frames = int(SECONDS * 30)
-    for name in ("motion.npz", "commands.npz", "tracking.csv", "summary.json", "video.mp4", "timings.json",
-                 "recording.rrd"):
+    for name in ("motion.npz", "commands.npz", "tracking.csv", "summary.json", "video.mp4", "still.png",
+                 "timings.json", "recording.rrd"):
         assert (out / name).is_file(), name
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
     assert (out / "recording.rrd").stat().st_size > 10_000  # frames and channel series were flushed
