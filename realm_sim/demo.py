@@ -49,7 +49,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 @dataclass
 class Stages:
-    """Wall time per stage, in seconds, in the order run."""
+    """Wall-clock and CPU seconds per stage, in the order run."""
 
     seconds: dict[str, float] = field(default_factory=dict)
     cpu_seconds: dict[str, float] = field(default_factory=dict)  # this process's CPU time (all threads)
@@ -113,14 +113,14 @@ def write_audio_track(path: Path, samples: np.ndarray, sample_rate_hz: int, fram
     return path
 
 
-def key_traces(spec, command: np.ndarray, rate_hz: float, names=None):
+def key_traces(spec, command: np.ndarray, rate_hz: float):
     """Strip traces of the key channels: the commanded stream at the servo rate, each scaled to its own
     range of motion (within [q_min, q_max])."""
     from realm_sim.strip import KEY_CHANNELS, Trace
 
     time_s = np.arange(command.shape[0]) / rate_hz
     traces = []
-    for name in names or KEY_CHANNELS:
+    for name in KEY_CHANNELS:
         if name in spec.names:
             channel = spec[name]
             u = command[:, spec.index(name)]

@@ -120,6 +120,7 @@ def test_bad_input_fails_at_once_with_one_line(speech, tmp_path, capsys):
         (["--audio", str(speech), "--checkpoint", str(_bad_checkpoint(tmp_path))], "preset vico"),
         (["--audio", str(speech), "--checkpoint", str(not_wav)], "not a readable checkpoint"),
         (["--audio", str(speech), "--size", "161x120"], "even"),
+        (["--audio", str(speech), "--camera", "ceiling"], "camera 'ceiling' is not in the scene"),
     ]
     for extra, message in cases:
         out = tmp_path / "out"
