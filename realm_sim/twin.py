@@ -69,7 +69,6 @@ class Twin:
         groups = [[i for i, c in enumerate(chan) if c == k] for k in range(n)]
         width = max(len(g) for g in groups)
         self._pad = np.array([g + g[:1] * (width - len(g)) for g in groups])
-        self._rows = np.arange(n)
         self._check_agreement(scene)
         self.reset()
 
@@ -107,12 +106,29 @@ class Twin:
 
     def achieved(self) -> np.ndarray:
         """Joint positions in channel units (mean over a channel's actuators)."""
-        return self._mean @ ((self.data.qpos[self._qpos] - self._offset) / self._scale)
+        return self.channels_from_qpos(self.data.qpos)
 
     def actuator_force(self) -> np.ndarray:
         """Per channel, the force of its actuator with the largest |force| (actuator force units)."""
-        force = self.data.actuator_force[self._act][self._pad]
-        return force[self._rows, np.abs(force).argmax(1)]
+        return self.channels_from_force(self.data.actuator_force)
+
+    # ----------------------------------------------------------------------------- whole-log maps
+    def ctrl_for(self, command) -> np.ndarray:
+        """Actuator controls (... x nu) for channel commands (... x n); other actuators keep their ctrl."""
+        command = np.asarray(command, dtype=float)
+        ctrl = np.broadcast_to(self.data.ctrl, command.shape[:-1] + (self.model.nu,)).copy()
+        ctrl[..., self._act] = self._scale * command[..., self._chan] + self._offset
+        return ctrl
+
+    def channels_from_qpos(self, qpos) -> np.ndarray:
+        """Channel values (... x n) from joint positions (... x nq): `achieved` over a whole log."""
+        return ((np.asarray(qpos)[..., self._qpos] - self._offset) / self._scale) @ self._mean.T
+
+    def channels_from_force(self, actuator_force) -> np.ndarray:
+        """Channel forces (... x n) from actuator forces (... x nu): `actuator_force` over a whole log."""
+        force = np.asarray(actuator_force)[..., self._act][..., self._pad]  # ... x n x width
+        pick = np.abs(force).argmax(axis=-1)[..., None]
+        return np.take_along_axis(force, pick, axis=-1)[..., 0]
 
     def force_limit(self) -> np.ndarray:
         """Per channel, the largest |forcerange| bound over its actuators (inf where unlimited)."""
@@ -137,12 +153,6 @@ class Twin:
             name, count = next(iter(self.warnings().items()))
             raise InputError(f"{self.spec.path or 'channel spec'}: MuJoCo warning {name} (x{count}) at "
                              f"t = {self.time_s:.4f} s: the model went unstable (check kp, kv, forcerange)")
-
-    def joint_command(self, u) -> np.ndarray:
-        """The actuator ctrl vector (model order) that `set_command(u)` would write."""
-        ctrl = self.data.ctrl.copy()
-        ctrl[self._act] = self._scale * np.asarray(u, dtype=float)[self._chan] + self._offset
-        return ctrl
 
     def settle(self, u, duration_s: float = 1.0) -> None:
         """Reset, command `u`, and simulate `duration_s` so the face rests at that pose."""

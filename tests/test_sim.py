@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from realm_sim.sim import ChannelMap, SimulationError, simulate
+from realm_sim.sim import SimulationError, simulate
 from realm_sim.twin import Twin
 
 
@@ -61,16 +61,18 @@ def test_frame_callback_sees_the_state_at_each_frame_time(twin):
     assert frames == list(range(12))
 
 
-def test_channel_map_agrees_with_the_twin(twin):
+def test_whole_log_maps_agree_with_the_per_tick_methods(twin):
+    """The runner maps whole logs (ctrl_for, channels_from_qpos/force); they must match the per-tick API."""
     rng = np.random.default_rng(0)
-    channel_map = ChannelMap(twin)
     for _ in range(5):
         twin.data.qpos[:] = rng.uniform(-0.05, 0.05, twin.model.nq)
         twin.data.actuator_force[:] = rng.normal(size=twin.model.nu)
-        np.testing.assert_allclose(channel_map.achieved(twin.data.qpos[None])[0], twin.achieved(), rtol=1e-12)
-        np.testing.assert_allclose(channel_map.force(twin.data.actuator_force[None])[0], twin.actuator_force())
+        np.testing.assert_allclose(twin.channels_from_qpos(twin.data.qpos[None])[0], twin.achieved(), rtol=1e-12)
+        np.testing.assert_allclose(twin.channels_from_force(twin.data.actuator_force[None])[0],
+                                   twin.actuator_force())
         u = rng.uniform(twin.spec.vector("q_min"), twin.spec.vector("q_max"))
-        np.testing.assert_allclose(channel_map.ctrl(u[None], twin.data.ctrl)[0], twin.joint_command(u))
+        twin.set_command(u)
+        np.testing.assert_allclose(twin.ctrl_for(u[None])[0], twin.data.ctrl)
     twin.reset()
 
 
