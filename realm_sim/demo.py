@@ -307,12 +307,14 @@ def video_streams(path: str | os.PathLike) -> list[str]:
 
 def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str | os.PathLike, *,
                   audio: str | os.PathLike | None = None, spec=None, rules=None, camera: str = "front",
-                  size: tuple[int, int] = PANEL_SIZE, progress: bool = False, desc: str = "render") -> int:
+                  size: tuple[int, int] = PANEL_SIZE, progress: bool = False, desc: str = "render",
+                  notice: str | None = None) -> int:
     """Ground each motion, run it through one twin, and write the faces side by side, labelled.
 
     Each motion's achieved pose is kept per frame (one pass of the twin per motion), then the frames
     are rendered panel by panel from those poses and written with the audio track. The video has the
-    frames of the shortest motion. Returns the frame count.
+    frames of the shortest motion. With `notice`, a caption bar under the panels shows that text from
+    the middle of the clip on (the study kit's attention checks). Returns the frame count.
     """
     from realm_sim.render import FaceRenderer, VideoWriter  # first: it picks the GL backend before mujoco loads
 
@@ -348,20 +350,25 @@ def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str |
             poses.append(qpos)
         frames = min(len(q) for q in poses)
         bar_height = 2 * ((max(14, size[0] // 14) + 1) // 2)  # even, so the frame height stays even
-        height = size[1] + bar_height
+        width, height = size[0] * len(motions), size[1] + bar_height * (2 if notice else 1)
+        blank = label_panel(np.zeros((0, width, 3), np.uint8), "", bar_height)
+        caption = label_panel(np.zeros((0, width, 3), np.uint8), notice, bar_height) if notice else None
         fps = fps.pop()
         with tempfile.TemporaryDirectory(prefix="realm_sim_track_") as scratch:
             track = None
             if audio is not None:
                 track = write_audio_track(Path(scratch) / "track.wav", *load_wav(audio), frames, fps)
-            with VideoWriter(out_video, fps, size[0] * len(motions), height, audio=track) as writer:
+            with VideoWriter(out_video, fps, width, height, audio=track) as writer:
                 for k in tqdm(range(frames), unit="frame", desc=desc, disable=not progress):
                     panels = []
                     for qpos, label in zip(poses, labels):
                         twin.data.qpos[:] = qpos[k]
                         mujoco.mj_forward(twin.model, twin.data)
                         panels.append(label_panel(renderer.render(), label, bar_height))
-                    writer.write(side_by_side(panels))
+                    frame = side_by_side(panels)
+                    if notice:
+                        frame = np.concatenate([frame, caption if k >= frames // 2 else blank], axis=0)
+                    writer.write(frame)
     finally:
         renderer.close()
     return frames

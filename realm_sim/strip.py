@@ -157,12 +157,12 @@ def label_panel(image: np.ndarray, text: str, bar_height: int | None = None) -> 
     bar_height = bar_height or max(14, int(round(28 * _font_scale(w) / 0.5)))
     bar = np.empty((bar_height, w, 3), np.uint8)
     bar[:] = BACKGROUND
-    scale = _font_scale(w) * 1.3
-    (tw, th), _ = cv2.getTextSize(text, _FONT, scale, 1)
+    scale = 0.5 * bar_height / 22.0  # Hershey simplex capitals are about 22 px tall at scale 1
+    (tw, th), base = cv2.getTextSize(text, _FONT, scale, 1)
     while tw > w - 4 and scale > 0.25:
         scale *= 0.85
-        (tw, th), _ = cv2.getTextSize(text, _FONT, scale, 1)
-    put_label(bar, text, (max(2, (w - tw) // 2), max(0, (bar_height - th) // 2)), scale=scale)
+        (tw, th), base = cv2.getTextSize(text, _FONT, scale, 1)
+    put_label(bar, text, (max(2, (w - tw) // 2), max(0, (bar_height - th - base) // 2)), scale=scale)
     return np.concatenate([bar, image], axis=0)
 
 

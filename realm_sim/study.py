@@ -6,6 +6,8 @@ rates every panel on four 1-5 criteria. `make_study` writes the rater folder (vi
 ratings sheet, instructions) and, apart from it, the answer key; `analyze` unblinds a filled-in sheet
 with the key and reports mean opinion scores per method and criterion, with a Wilcoxon signed-rank
 test of the best method on each criterion against every other method, paired by (rater, clip).
+Attention checks (the paper embeds them too): extra clips whose video asks, from its middle on, for one
+given score on every panel; a rater who gives any other score there is left out of the analysis.
 """
 
 from __future__ import annotations
@@ -76,9 +78,15 @@ def write_sheet(path: str | os.PathLike, key_clips: dict) -> None:
                     writer.writerow(["", clip, panel] + [""] * len(CRITERIA))
 
 
+def attention_notice(score: int) -> str:
+    """The caption an attention-check video shows from its middle on."""
+    return f"Attention check: rate every panel of this clip {score} on every criterion"
+
+
 def write_instructions(path: str | os.PathLike, key_clips: dict) -> None:
     """Instructions for raters: what to watch, how to fill the sheet, what each criterion means."""
     n_panels = len(next(iter(key_clips.values()))["panels"])
+    checks = any("attention" in entry for entry in key_clips.values())
     lines = [
         "# Listener-robot study: instructions for raters",
         "",
@@ -90,7 +98,8 @@ def write_instructions(path: str | os.PathLike, key_clips: dict) -> None:
         f"panel of each clip on every criterion from {SCORE_MIN} (strongly disagree / poor) to "
         f"{SCORE_MAX} (strongly agree / excellent), whole numbers only.",
         "",
-    ]
+    ] + (["Watch every video to the end: some show a line under the faces, partway through, asking for a "
+          "particular score. Please do as it says for that clip.", ""] if checks else [])
     lines += [f"- **{name}**: {CRITERION_TEXT[name]}" for name in CRITERIA]
     lines += ["", "Clips: " + ", ".join(f"`{VIDEOS_DIR}/{c}.mp4`" for c in key_clips), ""]
     with atomic_path(path) as tmp:
@@ -135,12 +144,15 @@ def default_key_path(out: Path) -> Path:
 def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.PathLike], *, clips: int,
                out: str | os.PathLike, key_path: str | os.PathLike | None = None, seed: int = 0,
                truth: bool = False, size: tuple[int, int] = (320, 320), camera: str | None = None,
-               spec_path=None, rules_path=None, overwrite: bool = False, progress: bool = False) -> MadeStudy:
+               spec_path=None, rules_path=None, overwrite: bool = False, progress: bool = False,
+               attention_checks: int = 0) -> MadeStudy:
     """Render `clips` random clips of `split`, the methods side by side in a random order per clip.
 
     `methods` maps a name to a policy's batch output folder (`<folder>/<split>/<clip>.npz`); with
     `truth` the data set's listener motion is one more method, named TRUTH. Clips are drawn from
-    those every method has. Everything is checked (folders, motions, frame rates) before rendering.
+    those every method has. `attention_checks` more clips (a random chosen clip each, at random places
+    in the clip order) carry a caption asking for one score. Everything is checked (folders, motions,
+    frame rates) before rendering.
     """
     from realm_sim.datasets import open_dataset
     from realm_sim.demo import check_writable, render_panels
@@ -158,6 +170,8 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
         raise InputError("--methods: a side-by-side study needs at least two methods (add another or --truth)")
     if clips < 1:
         raise InputError(f"--clips: must be at least 1, got {clips}")
+    if attention_checks < 0:
+        raise InputError(f"--attention-checks: must be 0 or more, got {attention_checks}")
     check_writable(out, overwrite, "rater folder")
     check_writable(key_path, overwrite, "answer key")
     spec = load_spec(spec_path) if spec_path is not None else load_spec()
@@ -188,17 +202,26 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
         for name, motion in motions[clip_id].items():
             if abs(motion.fps - dataset.fps) > 1e-6:
                 raise InputError(f"method '{name}', clip '{clip_id}': {motion.fps} fps, the data set is {dataset.fps} fps")
-    study_ids = [f"clip{i + 1:0{max(2, len(str(clips)))}d}" for i in range(clips)]
+    total = clips + attention_checks
+    study_ids = [f"clip{i + 1:0{max(2, len(str(total)))}d}" for i in range(total)]
     panels = assign_panels(names, study_ids, rng)
-    key_clips = {sid: {"source": clip_id, "video": f"{VIDEOS_DIR}/{sid}.mp4", "panels": panels[sid]}
-                 for sid, clip_id in zip(study_ids, chosen)}
+    checks = set(rng.choice(total, size=attention_checks, replace=False).tolist())
+    sources = iter(chosen)
+    key_clips = {}
+    for i, sid in enumerate(study_ids):
+        entry = {"source": chosen[int(rng.integers(clips))] if i in checks else next(sources),
+                 "video": f"{VIDEOS_DIR}/{sid}.mp4", "panels": panels[sid]}
+        if i in checks:
+            entry["attention"] = int(rng.choice([1, 2, 4, 5]))  # not 3, the easy middle answer
+        key_clips[sid] = entry
     with output_folder(out, overwrite=overwrite) as tmp:
         (tmp / VIDEOS_DIR).mkdir()
         for sid, entry in key_clips.items():
             clip = by_id[entry["source"]]
             render_panels([motions[entry["source"]][m] for m in entry["panels"].values()], list(entry["panels"]),
                           tmp / entry["video"], audio=clip.audio_path, spec=spec, rules=rules,
-                          camera=camera or "front", size=size, progress=progress, desc=sid)
+                          camera=camera or "front", size=size, progress=progress, desc=sid,
+                          notice=attention_notice(entry["attention"]) if "attention" in entry else None)
         write_sheet(tmp / SHEET_FILE, key_clips)
         write_instructions(tmp / INSTRUCTIONS_FILE, key_clips)
     write_key(key_path, {"format": KEY_FORMAT, "data": str(data), "split": split, "seed": seed,
@@ -215,6 +238,7 @@ class Rating:
     panel: str
     method: str
     scores: dict[str, int]  # criterion -> 1..5
+    attention: int | None = None  # on an attention-check clip: the score its video asks for
 
 
 def read_ratings(paths: list[str | os.PathLike], key: dict) -> list[Rating]:
@@ -270,7 +294,8 @@ def read_ratings(paths: list[str | os.PathLike], key: dict) -> list[Rating]:
                 raise InputError(f"{where}, column 'panel': rater '{ident[0]}' already rated clip '{clip}' "
                                  f"panel '{ident[2]}' ({seen[ident]})")
             seen[ident] = where
-            ratings.append(Rating(values["rater"], clip, values["panel"], panels[values["panel"]], scores))
+            ratings.append(Rating(values["rater"], clip, values["panel"], panels[values["panel"]], scores,
+                                  key["clips"][clip].get("attention")))
     if not ratings:
         raise InputError(f"{', '.join(map(str, paths))}: no ratings (every row is blank)")
     return ratings
@@ -298,15 +323,27 @@ class StudyResult:
     std: dict[str, dict[str, float]]
     count: dict[str, int]  # method -> rated panels
     comparisons: tuple[Comparison, ...]
+    excluded_raters: tuple[str, ...] = ()  # failed an attention check
 
     def as_dict(self) -> dict:
         return {"methods": list(self.methods), "raters": self.raters, "ratings": self.ratings,
+                "excluded_raters": list(self.excluded_raters),
                 "mos": self.mos, "std": self.std, "count": self.count,
                 "comparisons": [c.__dict__ for c in self.comparisons]}
 
 
 def analyze(ratings: list[Rating]) -> StudyResult:
-    """Mean opinion scores per method and criterion; the best method per criterion tested against each other."""
+    """Mean opinion scores per method and criterion; the best method per criterion tested against each other.
+
+    Raters who gave any score other than the one asked for on an attention-check clip are left out;
+    attention-check ratings themselves never count.
+    """
+    excluded = tuple(sorted({r.rater for r in ratings if r.attention is not None
+                             and any(v != r.attention for v in r.scores.values())}))
+    ratings = [r for r in ratings if r.attention is None and r.rater not in excluded]
+    if not ratings:
+        raise InputError(f"no ratings left to analyse ({len(excluded)} rater(s) failed an attention check: "
+                         f"{', '.join(excluded)})")
     methods = tuple(sorted({r.method for r in ratings}))
     by_method = {m: [r for r in ratings if r.method == m] for m in methods}
     mos = {m: {c: float(np.mean([r.scores[c] for r in rs])) for c in CRITERIA} for m, rs in by_method.items()}
@@ -333,14 +370,17 @@ def analyze(ratings: list[Rating]) -> StudyResult:
                                           float(diff.mean()) if len(diff) else 0.0, statistic, p_value))
     return StudyResult(methods=methods, raters=len({r.rater for r in ratings}), ratings=len(ratings),
                        mos=mos, std=std, count={m: len(rs) for m, rs in by_method.items()},
-                       comparisons=tuple(comparisons))
+                       comparisons=tuple(comparisons), excluded_raters=excluded)
 
 
 def format_report(result: StudyResult) -> str:
     """Plain-text tables: MOS (± std) per method and criterion, then the Wilcoxon tests."""
     width = max(12, *(len(m) for m in result.methods)) + 2
     lines = [f"{result.ratings} rated panels from {result.raters} rater(s); scores {SCORE_MIN}-{SCORE_MAX}, "
-             "higher is better; * marks the best mean per criterion", "",
+             "higher is better; * marks the best mean per criterion"]
+    if result.excluded_raters:
+        lines.append(f"left out, failed an attention check: {', '.join(result.excluded_raters)}")
+    lines += ["",
              "method".ljust(width) + "".join(c[:15].rjust(17) for c in CRITERIA) + "n".rjust(6)]
     best = {c: max(result.methods, key=lambda m: (result.mos[m][c], m)) for c in CRITERIA}
     for m in result.methods:

@@ -67,6 +67,20 @@ def test_analysis_recovers_the_better_method(tmp_path):
     assert json.loads(out.read_text())["mos"]["realm"]["preference"] == pytest.approx(result.mos["realm"]["preference"])
 
 
+def test_raters_who_fail_an_attention_check_are_left_out(tmp_path):
+    key = _key(["realm", "baseline"], clips=4)
+    key["clips"]["clip04"]["attention"] = 2
+    rows = _synthetic_ratings(key, {"realm": 4.0, "baseline": 2.0}, raters=6)
+    rows = [r[:3] + [2, 2, 2, 2] if r[1] == "clip04" else r for r in rows]  # everyone obeys the check ...
+    rows = [r[:3] + [5, 5, 5, 5] if r[1] == "clip04" and r[0] == "rater03" else r for r in rows]  # ... but one
+    sheet = tmp_path / "ratings.csv"
+    _write_sheet(sheet, rows)
+    result = study.analyze(study.read_ratings([sheet], key))
+    assert result.excluded_raters == ("rater03",) and result.raters == 5
+    assert result.ratings == 5 * 3 * 2  # attention-check ratings never count
+    assert "failed an attention check: rater03" in study.format_report(result)
+
+
 def test_equal_methods_are_not_significant(tmp_path):
     key = _key(["a", "b"], clips=5)
     sheet = tmp_path / "ratings.csv"
@@ -163,12 +177,15 @@ def test_made_videos_match_the_key(tmp_path, study_inputs):
     root, methods = study_inputs
     out = tmp_path / "study"
     args = ["study", "make", "--data", str(root), "--split", "test", "--clips", "2", "--out", str(out),
-            "--size", f"{PANEL[0]}x{PANEL[1]}", "--seed", "3", "--methods"] + [f"{k}={v}" for k, v in methods.items()]
+            "--size", f"{PANEL[0]}x{PANEL[1]}", "--seed", "3", "--attention-checks", "1", "--methods"] + [f"{k}={v}" for k, v in methods.items()]
     assert main(args) == 0
     key_path = tmp_path / "study.key.json"
     assert key_path.is_file() and not list(out.rglob("*key*"))  # the key is kept apart
     key = study.load_key(key_path)
-    assert sorted(key["clips"]) == ["clip01", "clip02"]
+    assert sorted(key["clips"]) == ["clip01", "clip02", "clip03"]
+    checks = [c for c, e in key["clips"].items() if "attention" in e]
+    assert len(checks) == 1 and key["clips"][checks[0]]["attention"] in (1, 2, 4, 5)
+    assert sorted(e["source"] for c, e in key["clips"].items() if c not in checks) == ["c0", "c1"]
     with open(out / study.SHEET_FILE) as f:
         sheet = list(csv.DictReader(f))
     assert [(r["clip"], r["panel"]) for r in sheet] == [(c, p) for c in key["clips"] for p in "ABC"]
@@ -179,16 +196,23 @@ def test_made_videos_match_the_key(tmp_path, study_inputs):
     for kind, folder in methods.items():
         render_panels([_pose(kind)], ["A"], tmp_path / f"ref_{kind}.mp4", size=PANEL)
         reference[kind] = read_video(tmp_path / f"ref_{kind}.mp4")[1][-1].astype(float)
+    top = next(iter(reference.values())).shape[0]  # label bar + panel
+    faces = {k: r[top - PANEL[1]:top] for k, r in reference.items()}
     for clip, entry in key["clips"].items():
         video = out / entry["video"]
         _, frames = read_video(video)
-        assert frames.shape[0] == FRAMES and frames.shape[2] == 3 * PANEL[0] and sum('Audio:' in s for s in video_streams(video)) == 1
+        assert frames.shape[0] == FRAMES and frames.shape[2] == 3 * PANEL[0]
+        assert sum("Audio:" in s for s in video_streams(video)) == 1
         last = frames[-1].astype(float)
         for i, (panel, method) in enumerate(entry["panels"].items()):
-            crop = last[:, i * PANEL[0]:(i + 1) * PANEL[0]]
-            crop_face, ref_face = crop[-PANEL[1]:], {k: r[-PANEL[1]:] for k, r in reference.items()}
-            errors = {k: np.abs(crop_face - r).mean() for k, r in ref_face.items()}
+            crop = last[top - PANEL[1]:top, i * PANEL[0]:(i + 1) * PANEL[0]]
+            errors = {k: np.abs(crop - face).mean() for k, face in faces.items()}
             assert min(errors, key=errors.get) == method, (clip, panel, errors)
+        if clip in checks:  # the caption bar under the panels is blank first, written from the middle on
+            assert frames.shape[1] > top
+            assert frames[0, top:].max() < 60 < frames[-1, top:].max()
+        else:
+            assert frames.shape[1] == top
 
     # A filled-in sheet analyses; re-making over the folder is refused without --overwrite.
     assert main(args) == 2

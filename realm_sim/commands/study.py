@@ -10,8 +10,10 @@ A, B, C...; a ratings sheet (rater, clip, panel, naturalness, synchrony, appropr
 scores 1-5) and rater instructions. The answer key goes beside the folder, not inside it, so the folder
 can be handed to raters as it is. A method is NAME=DIR or DIR (named after the folder), holding a
 policy's batch output `<DIR>/<split>/<clip>.npz`; `--truth` adds the data set's own listener motion.
-`analyze` unblinds the sheets (several may be given, one per rater) and prints mean opinion scores per
-method and criterion and a Wilcoxon signed-rank test of the best method against each other.
+`--attention-checks K` adds K clips whose video asks, from its middle on, for one score on every panel.
+`analyze` unblinds the sheets (several may be given, one per rater), leaves out raters who failed an
+attention check, and prints mean opinion scores per method and criterion and a Wilcoxon signed-rank
+test of the best method against each other.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ def add_arguments(parser) -> None:
     make.add_argument("--out", required=True, type=Path, help="rater folder: videos, ratings.csv, instructions.md")
     make.add_argument("--key", type=Path, help="answer key (default: <out>.key.json, beside the folder)")
     make.add_argument("--seed", type=int, default=0, help="seed of the clip choice and panel order")
+    make.add_argument("--attention-checks", type=int, default=0, metavar="K",
+                      help="add K attention-check clips that ask for a given score (default: 0)")
     make.add_argument("--size", default="320x320", help="panel size WxH in pixels (default: 320x320)")
     make.add_argument("--camera", default=None, help="scene camera (default: the renderer's front camera)")
     make.add_argument("--spec", type=Path, default=None, help="channel spec file")
@@ -82,7 +86,8 @@ def _make(args) -> int:
         methods[name] = Path(folder)
     made = study.make_study(args.data, args.split, methods, clips=args.clips, out=args.out, key_path=args.key,
                             seed=args.seed, truth=args.truth, size=parse_size(args.size), camera=args.camera,
-                            spec_path=args.spec, rules_path=args.rules, overwrite=args.overwrite, progress=True)
+                            spec_path=args.spec, rules_path=args.rules, overwrite=args.overwrite, progress=True,
+                            attention_checks=args.attention_checks)
     print(f"rater folder: {made.out}  ({len(made.clips)} videos in {made.out / study.VIDEOS_DIR}, "
           f"sheet {made.out / study.SHEET_FILE}, {made.out / study.INSTRUCTIONS_FILE})")
     print(f"answer key:   {made.key_path}  (keep it away from the raters)")
