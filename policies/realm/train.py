@@ -171,6 +171,7 @@ class Trainer:
         self.model = RealmGenerator(cfg).to(self.device)
         self.disc = Discriminator(cfg).to(self.device) if cfg.refinement else None
         self.epoch, self.stage = 0, 1
+        self.history: list[dict] = []  # this process's per-epoch rows (what log.csv holds)
         self.opt = self.sched = self.opt_d = self.sched_d = None
         self._new_optimizers()
         if resume:
@@ -372,6 +373,7 @@ class Trainer:
                 if self.progress:
                     tqdm.write(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                         for k, v in row.items()))
+            self.history.append(row)
             if self.world > 1:
                 dist.barrier()
         if self.epoch >= self.total and self.out is not None and self.rank == 0:

@@ -1,0 +1,101 @@
+"""Benchmark REALM inference on one CPU thread: batch throughput and streaming compute per chunk.
+
+Usage:
+    python experiments/bench_realm.py [--repeats 30] [--chunk-ms 33.3]
+
+Throughput: batch 1, a 128-frame clip at the vico preset's dimensions (768-d audio, 64 + 6
+motion), window-by-window rollout with refinement (weights are random: speed does not depend on
+them). Streaming: the default robot checkpoint fed with audio chunks of --chunk-ms from the
+bundled example speech (or noise when it is missing), compute time of each push. Results are
+printed and written to experiments/results/bench_realm.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from realm_sim import audio, constants  # noqa: E402
+from realm_sim.atomic import atomic_path  # noqa: E402
+from policies.realm.checkpoint import Normalization  # noqa: E402
+from policies.realm.inference import DEFAULT_CHECKPOINT, RealmPolicy, RealmStream  # noqa: E402
+from policies.realm.model import RealmConfig, RealmGenerator  # noqa: E402
+
+
+def vico_policy() -> RealmPolicy:
+    torch.manual_seed(0)
+    cfg = RealmConfig.for_preset("vico")
+    d = cfg.motion_dim
+    norm = Normalization(torch.zeros(cfg.audio_dim), torch.ones(cfg.audio_dim), torch.zeros(d), torch.ones(d),
+                         -torch.ones(d), torch.ones(d))
+    return RealmPolicy(RealmGenerator(cfg).eval(), norm, "vico", 30.0, [f"exp{i}" for i in range(64)])
+
+
+def throughput(repeats: int) -> dict:
+    policy = vico_policy()
+    features = np.random.default_rng(0).standard_normal((128, 768)).astype(np.float32)
+    for _ in range(3):
+        policy.generate(features, 30.0, seed=0)
+    times = []
+    for i in range(repeats):
+        start = time.perf_counter()
+        policy.generate(features, 30.0, seed=i)
+        times.append(time.perf_counter() - start)
+    times = np.array(times)
+    return {"frames": 128, "repeats": repeats, "median_ms": float(np.median(times) * 1e3),
+            "best_ms": float(times.min() * 1e3), "median_frames_per_s": float(128 / np.median(times)),
+            "best_frames_per_s": float(128 / times.min())}
+
+
+def streaming(chunk_ms: float) -> dict:
+    policy = RealmPolicy.load() if DEFAULT_CHECKPOINT.is_file() else None
+    if policy is None:
+        raise SystemExit(f"{DEFAULT_CHECKPOINT} missing: run experiments/train_default_checkpoint.py first")
+    wav = constants.ASSETS_DIR / "example_speech.wav"
+    if wav.is_file():
+        samples, sr = audio.load_wav(wav)
+    else:
+        sr = 16000
+        samples = (0.1 * np.random.default_rng(0).standard_normal(30 * sr)).astype(np.float32)
+    stream = RealmStream(policy, sr, seed=0)
+    chunk = max(1, int(round(chunk_ms / 1000 * sr)))
+    times, frames = [], 0
+    for pos in range(0, len(samples) - chunk + 1, chunk):
+        start = time.perf_counter()
+        out = stream.push(samples[pos:pos + chunk])
+        times.append(time.perf_counter() - start)
+        frames += 0 if out is None else out.frames
+    times = np.array(times)
+    return {"audio_s": len(samples) / sr, "chunk_ms": chunk / sr * 1e3, "chunks": len(times), "frames": frames,
+            "latency_s": stream.latency_s, "mean_ms_per_chunk": float(times.mean() * 1e3),
+            "worst_ms_per_chunk": float(times.max() * 1e3),
+            "mean_ms_per_frame": float(times.sum() * 1e3 / max(1, frames))}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--chunk-ms", type=float, default=1000 / 30)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    result = {"machine": f"{platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread",
+              "throughput_vico_128": throughput(args.repeats), "streaming_robot": streaming(args.chunk_ms)}
+    with atomic_path(ROOT / "experiments" / "results" / "bench_realm.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

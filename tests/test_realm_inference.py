@@ -1,0 +1,165 @@
+"""REALM inference: CLI single clip and batch, streaming latency and equality, bad input, the default checkpoint."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from realm_sim import audio, cli, metrics
+from realm_sim.datasets import open_dataset
+from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion, load_motion_npz, save_motion_npz
+from policies import load_policy
+from policies.realm.checkpoint import Normalization, VERSION, read_checkpoint, save_checkpoint
+from policies.realm.inference import DEFAULT_CHECKPOINT, RealmPolicy, RealmStream
+from policies.realm.model import RealmConfig, RealmGenerator
+
+TINY = dict(width=32, heads=4, window=8, delay_frames=3, speaker_ff=32, fusion_ff=32, decoder_ff=32,
+            lstm_hidden=32, refine_channels=16, refine_ff=32, discriminator_channels=8)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    torch.set_num_threads(1)
+
+
+def tiny_policy(preset="robot") -> RealmPolicy:
+    torch.manual_seed(0)
+    cfg = RealmConfig.for_preset(preset, **TINY)
+    model = RealmGenerator(cfg).eval()
+    torch.nn.init.normal_(model.refiner.output.weight, std=0.3)
+    d = cfg.motion_dim
+    norm = Normalization(torch.full((cfg.audio_dim,), -8.0), torch.full((cfg.audio_dim,), 4.0), torch.full((d,), 0.2),
+                         torch.full((d,), 0.1), torch.zeros(d), torch.ones(d))
+    names = None if preset == "robot" else [f"exp{i}" for i in range(cfg.expression_dim)]
+    from realm_sim import constants
+    return RealmPolicy(model, norm, preset, 30.0, names or list(constants.ARKIT_BLENDSHAPES))
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("realm")
+    tiny_policy().save(root / "tiny.pt")
+    tiny_policy("vico").save(root / "vico.pt")
+    rng = np.random.default_rng(0)
+    t = np.arange(int(1.7 * 16000)) / 16000
+    speech = (0.3 * np.sin(2 * np.pi * 180 * t) * (np.sin(2 * np.pi * 3 * t) > 0) + 0.01 * rng.standard_normal(len(t)))
+    audio.save_wav(root / "speech.wav", speech, 16000)
+    audio.save_wav(root / "silence.wav", np.zeros(16000), 16000)
+    audio.save_wav(root / "short.wav", speech[:4000], 16000)  # 0.25 s: 7 frames < one window of 8
+    return root
+
+
+def test_generate_one_clip_from_wav(files, tmp_path):
+    out = tmp_path / "m.npz"
+    assert cli.main(["generate", "--audio", str(files / "speech.wav"), "--checkpoint", str(files / "tiny.pt"),
+                     "--out", str(out), "--seed", "3"]) == 0
+    m = load_motion_npz(out)
+    assert m.frames == audio.frames_for_samples(int(1.7 * 16000), 16000, 30.0) == 51
+    assert m.is_robot_preset and m.gate.shape == (51,) and np.all((m.gate >= 0) & (m.gate <= 1))
+    assert np.all((m.expression >= 0) & (m.expression <= 1))
+    assert cli.main(["generate", "--audio", str(files / "speech.wav"), "--checkpoint", str(files / "tiny.pt"),
+                     "--out", str(out)]) == 2  # never overwrites without --overwrite
+    # a history: its last frame seeds the rollout (different from the neutral start)
+    hist = FaceMotion(np.full((3, 52), 0.5), np.full((3, 3), 0.1), 30.0)
+    save_motion_npz(tmp_path / "h.npz", hist)
+    assert cli.main(["generate", "--audio", str(files / "speech.wav"), "--checkpoint", str(files / "tiny.pt"),
+                     "--history", str(tmp_path / "h.npz"), "--out", str(tmp_path / "m2.npz"), "--seed", "3"]) == 0
+    assert not np.allclose(load_motion_npz(tmp_path / "m2.npz").pose, m.pose)
+
+
+def test_bad_input(files, tmp_path):
+    p = RealmPolicy.load(files / "tiny.pt")
+    silent = p.generate(audio.audio_features(*audio.load_wav(files / "silence.wav"), 30.0), 30.0)
+    assert np.isfinite(silent.expression).all() and np.isfinite(silent.pose).all()  # silence: finite motion
+    with pytest.raises(InputError, match="shorter than one window"):
+        p.generate(audio.audio_features(*audio.load_wav(files / "short.wav"), 30.0), 30.0)
+    nan_history = FaceMotion(np.zeros((4, 52)), np.zeros((4, 3)), 30.0)
+    nan_history.pose[2, 1] = np.nan
+    with pytest.raises(InputError, match="frame 2"):
+        p.generate(np.zeros((20, 81), np.float32), 30.0, history=nan_history)
+    feats = np.zeros((20, 81), np.float32)
+    feats[5, 3] = np.inf
+    with pytest.raises(InputError, match="frame 5"):
+        p.generate(feats, 30.0)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes((files / "tiny.pt").read_bytes()[:2000])
+    other_version = read_checkpoint(files / "tiny.pt")
+    other_version["version"] = VERSION + 1
+    save_checkpoint(tmp_path / "v2.pt", other_version)
+    for path, message in ((corrupt, "corrupt|not a readable"), (tmp_path / "v2.pt", "version"),
+                          (tmp_path / "missing.pt", "not found")):
+        with pytest.raises(InputError, match=message):
+            load_policy(path)
+    wav = str(files / "speech.wav")
+    assert cli.main(["generate", "--audio", wav, "--checkpoint", str(corrupt), "--out", str(tmp_path / "a.npz")]) == 2
+    assert cli.main(["generate", "--audio", wav, "--checkpoint", str(files / "vico.pt"),
+                     "--out", str(tmp_path / "b.npz")]) == 2  # another preset
+    assert not (tmp_path / "a.npz").exists() and not (tmp_path / "b.npz").exists()
+
+
+def test_streaming_matches_offline_with_fixed_latency(files):
+    p = RealmPolicy.load(files / "tiny.pt")
+    samples, sr = audio.load_wav(files / "speech.wav")
+    offline = p.generate(audio.audio_features(samples, sr, 30.0), 30.0, seed=5)
+    stream = RealmStream(p, sr, seed=5)
+    assert stream.latency_s == pytest.approx((8 + 1) / 30.0)
+    rng = np.random.default_rng(1)
+    chunks, pos, got = [], 0, []
+    while pos < len(samples):
+        n = int(rng.integers(100, 2500))
+        out = stream.push(samples[pos:pos + n])
+        pos += n
+        clock_s = min(pos, len(samples)) / sr
+        due = max(0, int(np.floor(clock_s * 30.0 - 8 - 1 + 1e-9)) + 1)
+        if out is not None:
+            got.append(out)
+        assert sum(m.frames for m in got) == min(due, (due + 7) // 8 * 8)  # every due frame, none early
+    x = np.concatenate([m.expression for m in got])
+    r = np.concatenate([m.pose for m in got])
+    n = len(x)
+    assert n >= 32
+    np.testing.assert_allclose(x, offline.expression[:n], atol=1e-4)
+    np.testing.assert_allclose(r, offline.pose[:n], atol=1e-4)
+
+
+def test_batch_generate_one_file_per_clip(files, tmp_path):
+    data = tmp_path / "data"
+    subprocess.run([sys.executable, "-m", "realm_sim", "dataset", "synth", "--out", str(data), "--clips", "7",
+                    "--duration-s", "4", "5", "--seed", "2"], check=True, capture_output=True, cwd=ROOT)
+    ds = open_dataset(data)
+    out = tmp_path / "gen"
+    assert cli.main(["generate", "--data", str(data), "--split", "test", "--checkpoint", str(files / "tiny.pt"),
+                     "--out", str(out)]) == 0
+    for clip in ds.clips("test"):
+        m = load_motion_npz(out / "test" / f"{clip.clip_id}.npz")
+        assert m.frames == clip.frames and m.gate is not None
+    assert cli.main(["generate", "--data", str(data), "--split", "test", "--checkpoint", str(files / "vico.pt"),
+                     "--out", str(tmp_path / "gen2")]) == 2  # a vico checkpoint on robot data
+
+
+@pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="assets/realm_robot.pt not built yet "
+                    "(python experiments/train_default_checkpoint.py)")
+def test_default_checkpoint_beats_the_mean_listener(tmp_path):
+    data = tmp_path / "data"
+    subprocess.run([sys.executable, "-m", "realm_sim", "dataset", "synth", "--out", str(data), "--clips", "14",
+                    "--duration-s", "20", "25", "--seed", "11"], check=True, capture_output=True, cwd=ROOT)
+    ds = open_dataset(data)
+    policy = RealmPolicy.load()
+    assert policy.preset == "robot" and DEFAULT_CHECKPOINT.stat().st_size < 10_000_000
+    mean_frame = np.concatenate([c.listener_motion.expression for c in ds.clips("train")]).mean(axis=0)
+    pred, base, gt = [], [], []
+    for i, clip in enumerate(ds.clips("test") + ds.clips("ood")):
+        m = clip.listener_motion
+        first = FaceMotion(m.expression[:1], m.pose[:1], m.fps)
+        pred.append(policy.generate(clip.speaker_features, clip.fps, history=first, seed=i).expression)
+        base.append(np.repeat(mean_frame[None], m.frames, axis=0))
+        gt.append(m.expression)
+    assert metrics.l1(pred, gt) < metrics.l1(base, gt)
+    assert metrics.fid_delta_fm(pred, gt)[0] < metrics.fid_delta_fm(base, gt)[0]
+    var_p, var_g = metrics.temporal_variance(pred), metrics.temporal_variance(gt)
+    assert abs(var_p - var_g) <= 0.25 * var_g, (var_p, var_g)

@@ -1,0 +1,137 @@
+"""REALM network: pose untouched by refinement, seeds, causal fusion mask, gate, ablation switches, size."""
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from policies.realm.checkpoint import Normalization
+from policies.realm.inference import RealmPolicy
+from policies.realm.model import RealmConfig, RealmGenerator, fusion_attention_bias
+from policies.realm.size import forward_macs, model_size
+
+TINY = dict(width=32, heads=4, window=8, delay_frames=3, speaker_ff=32, fusion_ff=32, decoder_ff=32,
+            lstm_hidden=32, refine_channels=16, refine_ff=32, discriminator_channels=8)
+
+
+def tiny(**kw) -> RealmConfig:
+    return RealmConfig.for_preset("robot", **{**TINY, **kw})
+
+
+def policy(cfg: RealmConfig) -> RealmPolicy:
+    torch.manual_seed(0)
+    model = RealmGenerator(cfg).eval()
+    if model.refiner is not None:  # the output projection starts at zero: give it weights so noise shows
+        torch.nn.init.normal_(model.refiner.output.weight, std=0.5)
+    d = cfg.motion_dim
+    norm = Normalization(torch.zeros(cfg.audio_dim), torch.ones(cfg.audio_dim), torch.full((d,), 0.3),
+                         torch.full((d,), 0.1), torch.zeros(d), torch.ones(d))
+    return RealmPolicy(model, norm, "robot", 30.0)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    torch.set_num_threads(1)
+
+
+def features(t=40, seed=0):
+    return np.random.default_rng(seed).standard_normal((t, 81)).astype(np.float32)
+
+
+def test_refinement_leaves_pose_bitwise_and_seeds_change_expression_only():
+    p = policy(tiny())
+    a, b = p.generate(features(), 30.0, seed=1), p.generate(features(), 30.0, seed=2)
+    assert np.array_equal(a.pose, b.pose)
+    assert not np.allclose(a.expression, b.expression)
+    again = p.generate(features(), 30.0, seed=1)
+    assert np.array_equal(a.expression, again.expression) and np.array_equal(a.gate, again.gate)
+    # and the pose is exactly the coarse pose (the network's own output, before refinement)
+    m = p.model
+    audio = torch.randn(2, 3, 8, 81)
+    history = torch.randn(2, 8, m.cfg.motion_dim)
+    with torch.no_grad():
+        motion, coarse, _ = m(audio, history, torch.randn(m.noise_shape((2, 3))))
+    d_x = m.cfg.expression_dim
+    assert torch.equal(motion[..., d_x:], coarse[..., d_x:])
+    assert not torch.equal(motion[..., :d_x], coarse[..., :d_x])
+
+
+def test_fusion_is_causal_in_the_speaker_memory():
+    cfg = tiny()
+    fusion = RealmGenerator(cfg).coarse.fusion.eval()
+    history, speaker = torch.randn(1, 8, 32), torch.randn(1, 8, 32)
+    for t in range(cfg.window - 1):
+        changed = speaker.clone()
+        changed[:, t + 1:] += 5.0 * torch.randn_like(changed[:, t + 1:])
+        with torch.no_grad():
+            c0, c1 = fusion.context(history, speaker), fusion.context(history, changed)
+            (z0, g0), (z1, g1) = fusion(history, speaker), fusion(history, changed)
+        assert torch.allclose(c0[:, :t + 1], c1[:, :t + 1], atol=1e-6)
+        assert torch.allclose(z0[:, :t + 1], z1[:, :t + 1], atol=1e-6)
+        assert torch.allclose(g0[:, :t + 1], g1[:, :t + 1], atol=1e-6)
+        assert not torch.allclose(c0[:, t + 1:], c1[:, t + 1:], atol=1e-4)
+
+
+def test_shifted_alibi_bias_and_its_switch():
+    cfg = tiny()
+    bias = fusion_attention_bias(cfg)
+    for h, m in enumerate(cfg.alibi_slopes):
+        for i in range(cfg.window):
+            for j in range(cfg.window):
+                want = float("-inf") if j > i else -m * abs((i - j) - cfg.delay_frames)
+                assert bias[h, i, j].item() == pytest.approx(want)
+    off = fusion_attention_bias(tiny(shifted_attention=False))
+    assert torch.equal(torch.isinf(off), torch.isinf(bias)) and (off[~torch.isinf(off)] == 0).all()
+    zero_tau = fusion_attention_bias(tiny(delay_frames=0))  # tau = 0 is a distance bias, not "off"
+    assert not torch.equal(zero_tau, off)
+
+
+def test_gate_in_unit_interval_even_for_extreme_inputs():
+    fusion = RealmGenerator(tiny()).coarse.fusion.eval()
+    with torch.no_grad():
+        _, g = fusion(1e3 * torch.randn(4, 8, 32), 1e3 * torch.randn(4, 8, 32))
+    assert g.shape == (4, 8) and torch.isfinite(g).all() and (g >= 0).all() and (g <= 1).all()
+
+
+def test_gated_fusion_off_removes_the_gate_from_the_graph():
+    m = RealmGenerator(tiny(gated_fusion=False)).eval()
+    assert m.coarse.fusion.gate is None
+    assert not any("gate" in name for name in m.state_dict())
+    history, speaker = torch.randn(1, 8, 32), torch.randn(1, 8, 32)
+    with torch.no_grad():
+        z, g = m.coarse.fusion(history, speaker)
+        c = m.coarse.fusion.context(history, speaker)
+    assert g is None and torch.equal(z, torch.cat([history, c], dim=-1))
+    assert policy(tiny(gated_fusion=False)).generate(features(), 30.0).gate is None
+
+
+def test_refinement_off_and_unmodulated_noise():
+    p = policy(tiny(refinement=False))
+    assert p.model.refiner is None
+    assert np.array_equal(p.generate(features(), 30.0, seed=1).expression, p.generate(features(), 30.0, seed=2).expression)
+    r = RealmGenerator(tiny(modulated_noise=False)).refiner
+    assert r.modulator is None
+    g1, b1 = r.modulation(torch.randn(2, 8, 32))
+    g2, b2 = r.modulation(torch.randn(2, 8, 32))
+    assert torch.equal(g1, g2) and torch.equal(b1, b2)  # constants, not functions of the audio
+
+
+def test_vico_size_within_3_percent_of_paper_and_macs_match_flop_counter():
+    report = model_size(RealmConfig.for_preset("vico"))
+    assert abs(report["generator_parameters"] / 1.50e6 - 1) < 0.03
+    assert report["discriminator_parameters"] > 0
+    assert report["forward_flops"] == 2 * report["forward_macs"]
+    lstm = sum(r["macs"] for r in report["modules"] if r["module"] == "coarse.decoder") > 0
+    assert lstm
+    # cross-check the Linear / Conv1d part against torch's counter (which skips the LSTM)
+    cfg = tiny()
+    m = RealmGenerator(cfg).eval()
+    audio, history = torch.randn(1, 1, 8, 81), torch.randn(1, 8, cfg.motion_dim)
+    macs = forward_macs(m, lambda: m(audio, history))
+    dense = sum(v for k, v in macs.items() if isinstance(m.get_submodule(k), (torch.nn.Linear, torch.nn.Conv1d)))
+    lstm_macs = macs["coarse.decoder.lstm"]
+    assert lstm_macs == 8 * 4 * 32 * (32 + 32)
+    with FlopCounterMode(display=False) as counter:
+        m(audio, history)
+    counts = {str(k): v for k, v in counter.get_flop_counts()["Global"].items()}
+    assert counts["aten.convolution"] + counts.get("aten.mm", 0) + counts.get("aten.addmm", 0) == 2 * dense

@@ -1,0 +1,92 @@
+"""REALM training: a tiny model overfits, a run resumes bit-exactly, and two CPU processes train under DDP."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion
+from policies.realm.checkpoint import read_checkpoint
+from policies.realm.train import TrainConfig, Trainer
+
+TINY = dict(width=32, heads=4, window=8, delay_frames=3, speaker_ff=32, fusion_ff=32, decoder_ff=32,
+            lstm_hidden=32, refine_channels=16, refine_ff=32, discriminator_channels=8)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    torch.set_num_threads(1)
+
+
+def toy_dataset(n_clips=3, frames=64, seed=0):
+    """Clips whose listener sways at a per-clip frequency (predictable from its own history)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(frames) / 30.0
+    clips = []
+    for i in range(n_clips):
+        x = 0.3 + 0.2 * np.sin(2 * np.pi * (0.5 + 0.1 * i) * t)[:, None] * np.linspace(0.2, 1, 52)[None]
+        r = 0.1 * np.cos(2 * np.pi * 0.7 * t)[:, None] * np.ones((1, 3))
+        clips.append(SimpleNamespace(clip_id=f"c{i}", speaker_features=rng.standard_normal((frames, 81)).astype(np.float32),
+                                     listener_motion=FaceMotion(x, r, 30.0)))
+    return SimpleNamespace(preset="robot", fps=30.0, splits=("train",), clips=lambda split: clips)
+
+
+def test_tiny_model_overfits_a_tiny_set():
+    config = TrainConfig(model={**TINY, "dropout": 0.0}, stage1_epochs=120, stage2_epochs=0, batch_size=16,
+                         stride_frames=4, stage1_lr=3e-3, seed_history_prob=0.0)
+    trainer = Trainer(toy_dataset(frames=48), config, progress=False)
+    trainer.validate = lambda: {}  # speed: no validation pass per epoch
+    trainer.run()
+    first, last = trainer.history[0]["train_l1"], trainer.history[-1]["train_l1"]
+    assert last < first / 10, (first, last)
+
+
+def test_resume_is_bit_exact_across_the_stage_boundary(tmp_path):
+    config = TrainConfig(model=TINY, stage1_epochs=2, stage2_epochs=1, batch_size=8, stride_frames=8)
+    full = Trainer(toy_dataset(), config, tmp_path / "full", progress=False)
+    full.run()
+    part = Trainer(toy_dataset(), config, tmp_path / "part", progress=False)
+    part.run(stop_after=2)
+    assert not (tmp_path / "part" / "model.pt").exists()
+    with pytest.raises(InputError, match="not empty"):
+        Trainer(toy_dataset(), config, tmp_path / "part", progress=False)
+    resumed = Trainer(toy_dataset(), config, tmp_path / "part", resume=True, progress=False)
+    assert resumed.epoch == 2 and resumed.stage == 2
+    resumed.run()
+    a, b = read_checkpoint(tmp_path / "full" / "checkpoint.pt"), read_checkpoint(tmp_path / "part" / "checkpoint.pt")
+    for key in ("generator", "discriminator"):
+        assert a[key].keys() == b[key].keys()
+        for name in a[key]:
+            assert torch.equal(a[key][name], b[key][name]), (key, name)
+    with open(tmp_path / "part" / "log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3] and rows[2]["stage"] == "2"
+    assert rows[0]["val_l1_exp"] != ""
+
+
+def test_two_process_ddp_run(tmp_path):
+    data = tmp_path / "data"
+    subprocess.run([sys.executable, "-m", "realm_sim", "dataset", "synth", "--out", str(data), "--clips", "6",
+                    "--duration-s", "4", "5", "--seed", "3"], check=True, capture_output=True, cwd=ROOT)
+    config = tmp_path / "train.json"
+    config.write_text(json.dumps({"model": TINY, "stage1_epochs": 1, "stage2_epochs": 1, "batch_size": 16,
+                                  "stride_frames": 8}))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    run = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
+                          "-m", "realm_sim", "train", "--data", str(data), "--out", str(tmp_path / "run"),
+                          "--config", str(config), "--no-progress"],
+                         capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    ckpt = read_checkpoint(tmp_path / "run" / "model.pt")
+    assert ckpt["preset"] == "robot" and ckpt["config"]["width"] == 32
+    with open(tmp_path / "run" / "log.csv") as f:
+        assert [r["stage"] for r in csv.DictReader(f)] == ["1", "2"]
