@@ -34,7 +34,10 @@ class Normalization:
     motion_max: torch.Tensor
 
     def to_dict(self) -> dict[str, torch.Tensor]:
-        return {k: v.detach().clone().float() for k, v in self.__dict__.items()}
+        return {k: v.detach().cpu().clone().float() for k, v in self.__dict__.items()}
+
+    def to(self, device: torch.device) -> "Normalization":
+        return Normalization(**{k: v.to(device) for k, v in self.__dict__.items()})
 
     @classmethod
     def from_dict(cls, d: dict) -> "Normalization":
@@ -56,7 +59,7 @@ def generator_payload(model: RealmGenerator, norm: Normalization, preset: str, f
     """The inference-time contents of a checkpoint."""
     return {"format": FORMAT, "version": VERSION, "policy": "realm", "preset": preset, "fps": float(fps),
             "config": model.cfg.to_dict(), "norm": norm.to_dict(), "expression_names": list(names),
-            "generator": {k: v.detach().clone() for k, v in model.state_dict().items()}}
+            "generator": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}}
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> None:

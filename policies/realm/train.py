@@ -150,7 +150,9 @@ class Trainer:
         if self.world > 1 and not dist.is_initialized():
             dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
         self.device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available()
-                                   and self.world > 1 else "cpu")
+                                   else "cpu")
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
         self.preset, self.fps = dataset.preset, float(dataset.fps)
         train, val = split_clips(dataset, config.val_fraction)
         if not train:
@@ -163,7 +165,7 @@ class Trainer:
         check_clips(train + list(val), cfg)
         self.cfg = cfg
         self.total = config.stage1_epochs + (config.stage2_epochs if cfg.refinement else 0)
-        self.norm = fit_normalization(train)
+        self.norm = fit_normalization(train).to(self.device)
         w, k = cfg.window, config.segment_windows
         self.train_data = TensorDataset(*segments(train, w, k, config.stride_frames))
         self.val_data = segments(val, w, k, config.stride_frames) if val else None
@@ -223,7 +225,7 @@ class Trainer:
         self.model.load_state_dict(data["generator"])
         if self.disc is not None:
             self.disc.load_state_dict(data["discriminator"])
-        self.norm = Normalization.from_dict(data["norm"])
+        self.norm = Normalization.from_dict(data["norm"]).to(self.device)
         self.epoch = int(data["epoch"])
         if self.epoch >= self.total:
             return
@@ -385,4 +387,4 @@ class Trainer:
 def fit_model(dataset, config: TrainConfig, progress: bool = False) -> tuple[RealmGenerator, Normalization]:
     """Train in memory (no run folder); returns (generator, normalisation)."""
     trainer = Trainer(dataset, config, progress=progress)
-    return trainer.run(), trainer.norm
+    return trainer.run().cpu(), trainer.norm.to(torch.device("cpu"))

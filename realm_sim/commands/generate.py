@@ -28,6 +28,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--history", help="listener motion before the clip (.npz); its last W frames are used")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: fastest at batch 1)")
 
 
 def _policy(args, dataset=None):
@@ -53,7 +54,11 @@ def _check(policy, preset: str, expression_dim: int, pose_dim: int, audio_dim: i
 
 
 def run(args) -> int:
+    import torch
+
     from realm_sim.motion import load_motion_npz, save_motion_npz
+
+    torch.set_num_threads(args.threads)
 
     if bool(args.audio) == bool(args.data):
         raise InputError("give either --audio WAV (one clip) or --data ROOT (batch)")
