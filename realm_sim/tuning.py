@@ -262,7 +262,7 @@ def apply_setting(spec: ChannelSpec, channels: tuple[str, ...], params: dict[str
 # --- Pareto front and choice -----------------------------------------------------------------------
 
 def pareto_mask(points: np.ndarray) -> np.ndarray:
-    """True for rows not dominated by any other row (all columns minimised; ties are kept once each)."""
+    """True for rows not dominated by any other row (all columns minimised; identical rows are all kept)."""
     points = np.asarray(points, dtype=float)
     keep = np.ones(len(points), dtype=bool)
     for i, p in enumerate(points):
@@ -706,7 +706,7 @@ def _why(chosen: dict, current: dict, n_front: int, n_feasible: int, channels: t
         return f" ({chosen[key] / current[key] - 1:+.0%})"
 
     text += (f"tracking rmse {100 * chosen['tracking_rmse']:.2f}% of span{change('tracking_rmse')}, "
-             f"jerk {chosen['jerk']:.3g} span/s^3{change('jerk')}")
+             f"jerk {chosen['jerk']:.0f} span/s^3{change('jerk')}")
     if chosen["peak_force_ratio"] is not None:
         text += f", peak force {chosen['peak_force_ratio']:.2f} of forcerange"
     if set(channels) & set(BLINK_CHANNELS) and chosen["blink_travel"] is not None:
@@ -718,8 +718,10 @@ def _why(chosen: dict, current: dict, n_front: int, n_feasible: int, channels: t
 
 # --- the Pareto plots ------------------------------------------------------------------------------
 
-def plot_group(ax, rows: list[dict], x_key: str, x_label: str) -> None:
-    """One panel: tracking rmse against `x_key` for one group; front, current spec and recommendation marked."""
+def plot_group(ax, rows: list[dict], x_key: str, x_label: str, annotate: bool = False) -> None:
+    """One panel: tracking rmse against `x_key` for one group; front, current spec and recommendation marked.
+
+    With `annotate`, each front point is labelled with its setting (e.g. "limits ×1.5, kp ×2")."""
     ok = [r for r in rows if r["status"] == "ok" and r[x_key] is not None]
     if not ok:
         ax.text(0.5, 0.5, "no completed setting", ha="center", va="center", transform=ax.transAxes)
@@ -734,6 +736,9 @@ def plot_group(ax, rows: list[dict], x_key: str, x_label: str) -> None:
         front_mask = pareto_mask(np.array([[r["tracking_rmse"], r[x_key]] for r in feasible]))
         front = sorted((r for r, on in zip(feasible, front_mask) if on), key=lambda r: r[x_key])
         ax.plot(x(front), y(front), "-", color="tab:blue", lw=1.5, label="Pareto front", zorder=3)
+        for i, r in enumerate(front if annotate else ()):  # labels alternate above and below the line
+            ax.annotate(r["label"].split(": ", 1)[-1], (r[x_key], 100 * r["tracking_rmse"]), fontsize=7,
+                        xytext=(6, 5 if i % 2 == 0 else -11), textcoords="offset points", color="tab:blue")
     current = rows[0]
     if current["status"] == "ok" and current[x_key] is not None:
         fails = not current["feasible"]
@@ -764,8 +769,8 @@ def plot_pareto(path: Path, rows: list[dict], group: str, choice: dict) -> None:
     """pareto_<group>.png: rmse vs achieved jerk and rmse vs peak force, with the reason for the choice."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), constrained_layout=True)
-    plot_group(axes[0], rows, "jerk", "achieved jerk, rms (span / s³)")
-    plot_group(axes[1], rows, "peak_force_ratio", "peak |force| / forcerange")
+    plot_group(axes[0], rows, "jerk", "achieved jerk, rms (span / s³)", annotate=True)
+    plot_group(axes[1], rows, "peak_force_ratio", "peak |force| / forcerange", annotate=True)
     axes[1].axvline(FORCE_RATIO_MAX, color="tab:red", lw=1, ls="--")
     axes[0].legend(fontsize=8, loc="best")
     failed = sum(r["status"] != "ok" for r in rows)
@@ -856,7 +861,7 @@ def tune(motion_paths, out, *, spec_path=None, rules=None, grid_path=None, chann
         save_spec(recommended, folder / RECOMMENDED_SPEC, header=header)
         load_spec(folder / RECOMMENDED_SPEC)  # what we wrote must load
         recommendation = {
-            "spec": RECOMMENDED_SPEC, "base_spec": str(context.spec.path), "motions": context.motion_names,
+            "spec": RECOMMENDED_SPEC, "base_spec": _shown(context.spec.path), "motions": context.motion_names,
             "groups": {group: {"setting": c["row"]["setting"], "label": c["row"]["label"],
                                "params": settings[c["row"]["setting"]].params, "why": c["why"],
                                "feasible_settings": c["feasible"], "front_settings": [r["setting"] for r in c["front"]],
@@ -869,7 +874,7 @@ def tune(motion_paths, out, *, spec_path=None, rules=None, grid_path=None, chann
         _write_csv(folder / RESULTS_CSV, rows)
         _write_json(folder / RESULTS_JSON, {
             "grid": grid.raw, "grid_source": grid.source, "motions": context.motion_names,
-            "base_spec": str(context.spec.path), "workers": workers, "sweep_seconds": sweep_s,
+            "base_spec": _shown(context.spec.path), "workers": workers, "sweep_seconds": sweep_s,
             "settings": [{"id": s.id, "group": s.group, "params": s.params, "label": s.label, **records[s.id]}
                          for s in settings],
             "rows": rows, "thresholds": thresholds()})
@@ -898,8 +903,8 @@ def _channel_values(channel) -> dict:
 
 def _spec_header(context: SweepContext, choices: dict, validation: dict) -> str:
     probes = validation["probes"]
-    lines = [f"Recommended channel spec written by `realm-sim tune` from {context.spec.path}.",
-             f"Motions: {', '.join(Path(n).name for n in context.motion_names)}.",
+    lines = [f"Recommended channel spec written by `realm-sim tune` from {_shown(context.spec.path)}.",
+             f"Motions: {', '.join(context.motion_names)}.",
              "Per group, the knee of the Pareto front of tracking rmse against achieved jerk among settings that",
              "pass the fidelity checks (docs/tuning.md); recommendation.json holds the numbers."]
     for group, c in choices.items():
@@ -908,6 +913,15 @@ def _spec_header(context: SweepContext, choices: dict, validation: dict) -> str:
                  f"{probes['nod_amplitude']:.0%}, nod lag {probes['nod_lag_ms']:.0f} ms, "
                  f"{'passed' if probes['passed'] else 'FAILED'}; {validation['violations']} violations.")
     return "\n".join(lines)
+
+
+def _shown(path) -> str:
+    """A path as written into results: relative to the working directory when it lies inside it."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
 
 
 def _jsonable(x):

@@ -192,6 +192,7 @@ def small_sweep(tmp_path_factory):
 
 
 def test_looser_velocity_limits_never_rate_limit_more(small_sweep):
+    """Eyelids sweep v_max alone, the head v_max, a_max and j_max together: looser never rate-limits more."""
     with open(small_sweep / tuning.RESULTS_CSV) as f:
         rows = list(csv.DictReader(f))
     for group, column in (("eyelids", "v_max_scale"), ("head", "limits_scale")):
@@ -220,3 +221,8 @@ def test_recommended_spec_loads_and_keeps_blinks_and_nods(small_sweep):
         for name, values in choice["channels"].items():
             assert values["v_max"] == recommended[name].v_max
     assert (small_sweep / "pareto_head.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    run = small_sweep.parent / "play"
+    assert cli.main(["play", str(small_sweep.parent / "listener.npz"), "--spec",
+                     str(small_sweep / tuning.RECOMMENDED_SPEC), "--out", str(run)]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["limit_violations"] == 0 and summary["rate_violations"] == 0
