@@ -60,7 +60,8 @@ def main() -> None:
             sweep[str(lag)][str(tau)] = {"data": str(data), "metrics": report["metrics"]}
     best = {lag: {f"{m}.{b}": int(min(TAUS, key=lambda t: sweep[lag][str(t)]["metrics"][b][m])) for m, b in COLUMNS}
             for lag in sweep}
-    lines = ["| true lag | τ (frames) | prior centre | L1 ×100 (exp / pose) | FD (exp / pose ×100) | rPCC (exp / pose) |",
+    lines = ["| true lag | τ (frames) | prior centre | L1 ×100 (exp / pose) | FD (exp / pose ×100) "
+             "| rPCC (exp / pose) |",
              "|---|---|---|---|---|---|"]
     for lag in LAGS:
         for tau in TAUS:

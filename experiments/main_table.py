@@ -54,7 +54,8 @@ def main() -> None:
         for m in METHODS:
             r = methods[m][split]
             seeds = len(r["seeds"])
-            rows.append(([LABELS[m], split, str(seeds)], evaluation.table_rows(r["mean"], r["std"] if seeds > 1 else None)))
+            cells = evaluation.table_rows(r["mean"], r["std"] if seeds > 1 else None)
+            rows.append(([LABELS[m], split, str(seeds)], cells))
         rows.append((["ground truth", split, "–"], evaluation.table_rows(methods["realm"][split]["mean"], gt_var=True)))
     body = ["## This project, synthetic benchmark (mean ± std over training seeds)", "",
             evaluation.markdown_table(rows, ["method", "split", "seeds"]), "", evaluation.SCALE_NOTE,

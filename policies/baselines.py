@@ -10,7 +10,6 @@ sees the listener's ground truth beyond the history it is given.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 from dataclasses import asdict, dataclass
@@ -214,7 +213,8 @@ class SpeakerMirror(Baseline):
             raise InputError(f"{self.name}: needs the speaker's motion (speaker_motion)")
         speaker = _motion_array(speaker_motion)
         if speaker.shape != (len(audio), last.shape[1]):
-            raise InputError(f"{self.name}: speaker motion is {speaker.shape}, expected ({len(audio)}, {last.shape[1]})")
+            raise InputError(f"{self.name}: speaker motion is {speaker.shape}, "
+                             f"expected ({len(audio)}, {last.shape[1]})")
         return self._mirror(speaker, last, int(self.state["delay_frames"]))
 
 

@@ -1,4 +1,4 @@
-"""Evaluation: pair predictions with ground truth, compute the paper's metrics, blinks and gate analyses, print tables."""
+"""Evaluation: pair predictions with ground truth; the paper's metrics, blinks and gate analyses; tables."""
 
 from __future__ import annotations
 

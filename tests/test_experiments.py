@@ -1,4 +1,4 @@
-"""The experiments' --quick modes: each writes its markdown table and JSON, with sane (finite) values and the right rows.
+"""The experiments' --quick modes: each writes its markdown table and JSON, with finite values and the right rows.
 
 They share one cache folder, so the models trained by one script are reused by the next (as in full mode).
 Who wins is not asserted: at this scale the numbers mean nothing.
@@ -45,7 +45,8 @@ def table_rows(md: str) -> list[list[str]]:
 
 def test_main_table(work):
     md, data = run_quick("main_table", work)
-    assert set(data["methods"]) == {"mean_listener", "nearest_neighbour", "speaker_mirror", "sequence_regressor", "realm"}
+    assert set(data["methods"]) == {"mean_listener", "nearest_neighbour", "speaker_mirror", "sequence_regressor",
+                                    "realm"}
     for method in data["methods"].values():
         for split in ("test", "ood"):
             for block in ("expression", "pose"):
