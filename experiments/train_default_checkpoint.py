@@ -52,7 +52,7 @@ def evaluate(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -
         out[name] = {"l1_exp": metrics.l1(p, gt), "fid_dfm_exp": metrics.fid_delta_fm(p, gt)[0],
                      "var_exp": metrics.temporal_variance(p)}
     out["ground_truth"] = {"var_exp": metrics.temporal_variance(gt)}
-    out["clips"] = len(clips)
+    out["test_clips"] = len(clips)
     return out
 
 
@@ -84,7 +84,7 @@ def main() -> int:
     policy = RealmPolicy.load(args.asset)
     result = evaluate(policy, dataset, "test", seed=args.seed)
     result.update({"data_seconds": round(data_s, 1), "train_seconds": round(train_s, 1),
-                   "threads": args.threads, "train_segments": len(trainer.train_data), "clips": args.clips,
+                   "threads": args.threads, "train_segments": len(trainer.train_data), "benchmark_clips": args.clips,
                    "duration_s": list(args.duration_s), "training": DEFAULT_TRAINING,
                    "checkpoint_bytes": Path(args.asset).stat().st_size})
     out = ROOT / "experiments" / "results" / "default_checkpoint.json"
