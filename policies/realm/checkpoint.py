@@ -76,10 +76,12 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:
         raise InputError(f"{path}: corrupt or unreadable checkpoint ({type(err).__name__})") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise InputError(f"{path}: not a REALM checkpoint (format {data.get('format') if isinstance(data, dict) else None!r})")
+    found = data.get("format") if isinstance(data, dict) else None
+    if found != FORMAT:
+        raise InputError(f"{path}: not a REALM checkpoint (format {found!r})")
     if data.get("version") != VERSION:
-        raise InputError(f"{path}: REALM checkpoint version {data.get('version')!r}, this build reads version {VERSION}")
+        raise InputError(f"{path}: REALM checkpoint version {data.get('version')!r}, "
+                         f"this build reads version {VERSION}")
     if data.get("preset") not in PRESETS:
         raise InputError(f"{path}: unknown preset {data.get('preset')!r}")
     return data
@@ -94,7 +96,8 @@ def load_generator(path: str | os.PathLike) -> tuple[RealmGenerator, Normalizati
         model.load_state_dict(data["generator"])
         norm = Normalization.from_dict(data["norm"])
     except (KeyError, ValueError, TypeError, RuntimeError) as err:
-        raise InputError(f"{path}: REALM checkpoint does not match this model ({str(err).splitlines()[0][:160]})") from None
+        reason = str(err).splitlines()[0][:160]
+        raise InputError(f"{path}: REALM checkpoint does not match this model ({reason})") from None
     for name, value in data["generator"].items():
         if value.is_floating_point() and not torch.isfinite(value).all():
             raise InputError(f"{path}: weight '{name}' is not finite")

@@ -23,8 +23,7 @@ from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
 from policies import register_policy
 from policies.base import Policy
-from policies.realm.checkpoint import (Normalization, generator_payload, load_generator, read_checkpoint,
-                                       save_checkpoint)
+from policies.realm.checkpoint import Normalization, generator_payload, load_generator, save_checkpoint
 from policies.realm.model import RealmGenerator
 
 DEFAULT_CHECKPOINT = constants.ASSETS_DIR / "realm_robot.pt"

@@ -122,7 +122,9 @@ def coarse_losses(pred: torch.Tensor, target: torch.Tensor, last: torch.Tensor, 
     vel_p = torch.diff(torch.cat([last, pred], 1), dim=1)
     vel_g = torch.diff(torch.cat([last, target], 1), dim=1)
     velocity = (vel_p - vel_g).pow(2).sum(-1).mean()
-    boundary = (torch.relu(norm.motion_min - pred).pow(2).sum(-1) + torch.relu(pred - norm.motion_max).pow(2).sum(-1)).mean()
+    below = torch.relu(norm.motion_min - pred).pow(2).sum(-1)
+    above = torch.relu(pred - norm.motion_max).pow(2).sum(-1)
+    boundary = (below + above).mean()
     return rec, velocity, boundary
 
 
@@ -195,7 +197,8 @@ class Trainer:
         self.stage = 1 if self.epoch < c.stage1_epochs else 2
         epochs = c.stage1_epochs if self.stage == 1 else c.stage2_epochs
         total = epochs * self.steps_per_epoch()
-        adamw = lambda params, lr: torch.optim.AdamW(params, lr=lr, betas=(0.9, 0.999), weight_decay=c.weight_decay)  # noqa: E731
+        def adamw(params, lr):
+            return torch.optim.AdamW(params, lr=lr, betas=(0.9, 0.999), weight_decay=c.weight_decay)
         if self.stage == 1:
             self.opt = adamw(self.model.coarse.parameters(), c.stage1_lr)
             self.opt_d = self.sched_d = None
