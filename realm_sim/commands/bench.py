@@ -173,13 +173,8 @@ def bench_stream(policy, samples: np.ndarray, rate: int, fps: float) -> dict:
 
 def run(args) -> int:
     from realm_sim.demo import check_writable, load_policy_for_robot, parse_size
-    from realm_sim.render import FaceRenderer  # first: the GL backend is chosen before mujoco loads
-
     from realm_sim.audio import audio_features, save_wav
-    from realm_sim.grounding import ground
-    from realm_sim.sim import simulate
     from realm_sim.spec import load_spec
-    from realm_sim.twin import Twin
 
     if not args.seconds >= 1.0:
         raise InputError(f"--seconds: at least 1 s of speech, got {args.seconds}")
@@ -213,33 +208,13 @@ def run(args) -> int:
     print("streaming ...", flush=True)
     results["stream"] = bench_stream(policy, samples, rate, fps)
 
-    print("grounding ...", flush=True)
+    from threadpoolctl import threadpool_limits
+
     from realm_sim.demo import torch_threads
-    with torch_threads(1):
-        motion = policy.generate(features, fps, seed=0)
-    grounded = {}
 
-    def do_ground():
-        grounded["g"] = ground(motion, spec)
-
-    wall, cpu = _best(do_ground, args.repeats)
-    results["ground"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
-                         "cpu_real_time_factor": clip_s / cpu}
-    command = grounded["g"].command
-
-    print("twin ...", flush=True)
-    twin = Twin(spec)
-    wall, cpu = _best(lambda: simulate(twin, command), args.repeats)
-    results["twin"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
-                       "cpu_real_time_factor": clip_s / cpu}
-    with FaceRenderer(twin, "front", *size) as renderer:
-        wall, cpu = _best(lambda: simulate(twin, command, on_frame=lambda k: renderer.render()), 1, warmup=False)
-        results["twin_render"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
-                                  "cpu_real_time_factor": clip_s / cpu}
-        n = min(frames, 150)
-        wall, cpu = _best(lambda: [renderer.render() for _ in range(n)], 1)
-        results["render"] = {"fps": n / wall, "cpu_fps": n / cpu}
-
+    # The rest runs as `realm-sim demo` does: one torch and one BLAS thread (render threads are Mesa's).
+    with torch_threads(1), threadpool_limits(1):
+        results.update(bench_pipeline(policy, features, spec, size, args.repeats))
     print("demo (a separate process, video included) ...", flush=True)
     # The same checkpoint file as the model rows (policy.source is the path it was loaded from).
     results["demo"] = bench_demo(samples, rate, size, getattr(policy, "source", args.checkpoint), save_wav)
@@ -255,6 +230,39 @@ def run(args) -> int:
     return 0
 
 
+def bench_pipeline(policy, features: np.ndarray, spec, size: tuple[int, int], repeats: int) -> dict:
+    """Grounding, the twin with and without rendering, and the render rate, on REALM's motion."""
+    from realm_sim.render import FaceRenderer  # first: the GL backend is chosen before mujoco loads
+
+    from realm_sim.grounding import ground
+    from realm_sim.sim import simulate
+    from realm_sim.twin import Twin
+
+    fps = spec.timing.fps
+    frames = features.shape[0]
+    clip_s = frames / fps
+    motion = policy.generate(features, fps, seed=0)
+    out, grounded = {}, {}
+    print("grounding ...", flush=True)
+    wall, cpu = _best(lambda: grounded.update(g=ground(motion, spec)), repeats)
+    out["ground"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
+                     "cpu_real_time_factor": clip_s / cpu}
+    command = grounded["g"].command
+    print("twin ...", flush=True)
+    twin = Twin(spec)
+    wall, cpu = _best(lambda: simulate(twin, command), repeats)
+    out["twin"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
+                   "cpu_real_time_factor": clip_s / cpu}
+    with FaceRenderer(twin, "front", *size) as renderer:
+        wall, cpu = _best(lambda: simulate(twin, command, on_frame=lambda k: renderer.render()), 1, warmup=False)
+        out["twin_render"] = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": clip_s / wall,
+                              "cpu_real_time_factor": clip_s / cpu}
+        n = min(frames, 150)
+        wall, cpu = _best(lambda: [renderer.render() for _ in range(n)], 1)
+        out["render"] = {"fps": n / wall, "cpu_fps": n / cpu}
+    return out
+
+
 def bench_demo(samples, rate, size, checkpoint, save_wav) -> dict:
     """`realm-sim demo` as its own process: the whole command's wall time and its stages."""
     with tempfile.TemporaryDirectory(prefix="realm_sim_bench_") as tmp:
@@ -268,7 +276,8 @@ def bench_demo(samples, rate, size, checkpoint, save_wav) -> dict:
         wall = time.perf_counter() - start
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         if proc.returncode != 0:
-            raise InputError(f"demo failed (exit {proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
+            errors = [line for line in proc.stderr.splitlines() if "error" in line.lower()] or proc.stderr.splitlines()
+            raise InputError(f"demo failed (exit {proc.returncode}): {errors[0] if errors else 'no message'}")
         timings = json.loads((Path(tmp) / "run" / "timings.json").read_text())
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"wall_s": wall, "cpu_s": cpu, "stages_s": timings["stages_s"], "stages_cpu_s": timings["stages_cpu_s"]}
@@ -351,7 +360,9 @@ def update_docs(path: Path, r: dict, table: str, args) -> None:
         f"load average {info['load_average_start']} at the start and {info['load_average_end']} at the end, "
         "from other jobs on the same machine: wall-clock figures are lower bounds of an idle machine's).",
         f"Goals (issue 7): the demo on 30 s of speech under {DEMO_GOAL_S:.0f} s, video included; everything but "
-        f"rendering over {REAL_TIME_GOAL:.0f}× real time.",
+        f"rendering over {REAL_TIME_GOAL:.0f}× real time. CPU time is the process's over all its threads (torch, "
+        "BLAS, Mesa's render threads; the demo row adds its ffmpeg), so it can exceed the wall clock; rows after "
+        "the model's run with one torch and one BLAS thread, as `realm-sim demo` does.",
         "",
         table,
         end,
