@@ -229,10 +229,10 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             if recording is not None:
                 recording.log_channels(result.time_s, spec.names, grounded.target, result.command, result.achieved)
                 files["recording"] = out / RECORDING_FILE
+            timings = {"audio": str(audio_path), "seed": seed, "checkpoint": str(getattr(policy, "source", checkpoint)),
+                       "stages_s": stages.seconds, "stages_cpu_s": stages.cpu_seconds}
             with atomic_path(tmp / TIMINGS_FILE) as t:
-                t.write_text(json.dumps({"audio": str(audio_path), "seed": seed,
-                                         "checkpoint": str(getattr(policy, "source", checkpoint)),
-                                         "stages_s": stages.seconds, "stages_cpu_s": stages.cpu_seconds}, indent=2) + "\n")
+                t.write_text(json.dumps(timings, indent=2) + "\n")
     for name, file in (("motion", MOTION_FILE), ("commands", COMMANDS_FILE), ("tracking", TRACKING_FILE),
                        ("summary", SUMMARY_FILE), ("timings", TIMINGS_FILE)):
         files[name] = out / file

@@ -188,7 +188,8 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
         available &= {p.stem for p in folder.glob("*.npz")}
     common = [c for c in ids if c in available]
     if len(common) < clips:
-        raise InputError(f"--clips {clips}: only {len(common)} clip(s) of split '{split}' have motion from every method")
+        raise InputError(f"--clips {clips}: only {len(common)} clip(s) of split '{split}' have motion "
+                         "from every method")
     rng = np.random.default_rng(seed)
     chosen = [common[i] for i in sorted(rng.choice(len(common), size=clips, replace=False))]
     by_id = {c.clip_id: c for c in dataset.clips(split)}
@@ -201,7 +202,8 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
             motions[clip_id][TRUTH] = by_id[clip_id].listener_motion
         for name, motion in motions[clip_id].items():
             if abs(motion.fps - dataset.fps) > 1e-6:
-                raise InputError(f"method '{name}', clip '{clip_id}': {motion.fps} fps, the data set is {dataset.fps} fps")
+                raise InputError(f"method '{name}', clip '{clip_id}': {motion.fps} fps, "
+                                 f"the data set is {dataset.fps} fps")
     total = clips + attention_checks
     study_ids = [f"clip{i + 1:0{max(2, len(str(total)))}d}" for i in range(total)]
     panels = assign_panels(names, study_ids, rng)

@@ -134,7 +134,8 @@ from realm_sim.motion import neutral_motion, save_motion_npz  # noqa: E402
 
 FRAMES, NEUTRAL, PANEL = 48, 30, (64, 64)
 # Neutral for the calibration second, then a smooth 8-frame rise to the pose, held.
-RISE = np.clip((np.arange(FRAMES) - NEUTRAL) / 8.0, 0.0, 1.0) ** 2 * (3 - 2 * np.clip((np.arange(FRAMES) - NEUTRAL) / 8.0, 0.0, 1.0))
+_RAMP = np.clip((np.arange(FRAMES) - NEUTRAL) / 8.0, 0.0, 1.0)
+RISE = _RAMP ** 2 * (3 - 2 * _RAMP)  # smoothstep
 
 
 def _pose(kind):
@@ -177,7 +178,8 @@ def test_made_videos_match_the_key(tmp_path, study_inputs):
     root, methods = study_inputs
     out = tmp_path / "study"
     args = ["study", "make", "--data", str(root), "--split", "test", "--clips", "2", "--out", str(out),
-            "--size", f"{PANEL[0]}x{PANEL[1]}", "--seed", "3", "--attention-checks", "1", "--methods"] + [f"{k}={v}" for k, v in methods.items()]
+            "--size", f"{PANEL[0]}x{PANEL[1]}", "--seed", "3", "--attention-checks", "1",
+            "--methods"] + [f"{k}={v}" for k, v in methods.items()]
     assert main(args) == 0
     key_path = tmp_path / "study.key.json"
     assert key_path.is_file() and not list(out.rglob("*key*"))  # the key is kept apart

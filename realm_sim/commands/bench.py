@@ -36,12 +36,14 @@ DEMO_GOAL_S = 60.0  # the demo on 30 s of speech, video included
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--seconds", type=float, default=30.0, help="speech length (default: 30 s of the bundled example)")
+    parser.add_argument("--seconds", type=float, default=30.0,
+                        help="speech length (default: 30 s of the bundled example)")
     parser.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint (default: REALM's in assets/)")
     parser.add_argument("--size", default="640x480", help="render size WxH (default: 640x480, the demo's)")
     parser.add_argument("--batch", type=int, default=32, help="clips per batch for batched throughput (default: 32)")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per figure, best kept (default: 3)")
-    parser.add_argument("--docs", type=Path, default=DOCS, help="benchmarks page to update (default: docs/BENCHMARKS.md)")
+    parser.add_argument("--docs", type=Path, default=DOCS,
+                        help="benchmarks page to update (default: docs/BENCHMARKS.md)")
     parser.add_argument("--no-docs", dest="update_docs", action="store_false", help="print only")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
 
@@ -349,8 +351,9 @@ def update_docs(path: Path, r: dict, table: str, args) -> None:
     info = r["machine"]
     kind = "gpu" if info["gpu"] else "cpu"
     begin, end = f"<!-- bench:{kind}:begin -->", f"<!-- bench:{kind}:end -->"
-    command = "realm-sim bench" + (f" --seconds {args.seconds:g}" if args.seconds != 30.0 else "") + \
-        (f" --size {args.size}" if args.size != "640x480" else "") + (f" --batch {args.batch}" if args.batch != 32 else "")
+    command = ("realm-sim bench" + (f" --seconds {args.seconds:g}" if args.seconds != 30.0 else "")
+               + (f" --size {args.size}" if args.size != "640x480" else "")
+               + (f" --batch {args.batch}" if args.batch != 32 else ""))
     block = "\n".join([
         begin,
         f"### {'GPU' if info['gpu'] else 'CPU only'}: {info['cpu']}, {info['cores']} cores"

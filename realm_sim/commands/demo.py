@@ -22,8 +22,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="policy checkpoint (default: REALM's robot checkpoint in assets/)")
     parser.add_argument("--seed", type=int, default=0, help="seed of REALM's stochastic refinement")
-    parser.add_argument("--spec", type=Path, default=None, help="channel spec file (default: models/ameca_channels.yaml)")
-    parser.add_argument("--rules", type=Path, default=None, help="retargeting rules (default: models/ameca_retarget.yaml)")
+    parser.add_argument("--spec", type=Path, default=None,
+                        help="channel spec file (default: models/ameca_channels.yaml)")
+    parser.add_argument("--rules", type=Path, default=None,
+                        help="retargeting rules (default: models/ameca_retarget.yaml)")
     parser.add_argument("--size", default="640x480", help="face panel size WxH (default: 640x480)")
     parser.add_argument("--camera", default="front", help="scene camera (default: front)")
     parser.add_argument("--no-video", dest="video", action="store_false", help="skip rendering")
