@@ -18,7 +18,9 @@ from realm_sim.motion import FaceMotion
 BLINK_S = 0.29  # raised-cosine blink duration (paper: 292 ms average)
 FAST_CLOSE = 1 / 3  # fast-close blink: closed at one third of its duration
 NOD_HZ, NOD_RAD = 2.0, 0.15
-MARGIN = 1.25  # limits = MARGIN x the reference motion's peaks (the issue allows up to about 1.5)
+# limits = MARGIN x the reference motion's peaks (the issue allows up to about 1.5). The nod gets 1.5:
+# the twin's neck servo adds ~27 ms of lag, so the limiter may add only ~20 ms to stay under 50 ms.
+MARGIN = {"blink": 1.25, "fast-close blink": 1.25, "nod": 1.5}
 
 
 def blink_shape(t_s: np.ndarray, duration_s: float = BLINK_S, close_fraction: float = 0.5) -> np.ndarray:
@@ -52,7 +54,7 @@ def _derivs(x, dt):
 
 
 def limits_table(spec) -> list[tuple]:
-    """Per channel: the reference motion, its travel, its peaks, and MARGIN x peaks."""
+    """Per channel: the reference motion, its travel, its peaks, and its MARGIN x peaks."""
     ref = reference_peaks()
     rows = []
     for c in spec.channels:
@@ -64,7 +66,8 @@ def limits_table(spec) -> list[tuple]:
         else:
             motion = "blink"  # an action as fast as a blink over the channel's full travel
         v, a, j = (travel * p for p in ref[motion])
-        rows.append((c.name, motion, travel, v, a, j, MARGIN * v, MARGIN * a, MARGIN * j))
+        m = MARGIN[motion]
+        rows.append((c.name, motion, travel, v, a, j, m * v, m * a, m * j))
     return rows
 
 

@@ -43,11 +43,11 @@ channels:
   - {name: gaze_yaw, unit: rad, q_min: -2.3, q_max: 2.3, q0: 0.0,
      v_max: 31.1, a_max: 675, j_max: 14600, actuators: [eye_left_yaw, eye_right_yaw], joint: {scale: 0.30, offset: 0.0}}
   - {name: head_pitch, unit: rad, q_min: -0.5, q_max: 0.3, q0: 0.0,
-     v_max: 2.36, a_max: 29.6, j_max: 372, actuators: [neck_pitch], joint: {scale: 1.0, offset: 0.0}}
+     v_max: 2.83, a_max: 35.5, j_max: 447, actuators: [neck_pitch], joint: {scale: 1.0, offset: 0.0}}
   - {name: head_yaw, unit: rad, q_min: -0.5, q_max: 0.5, q0: 0.0,
-     v_max: 2.36, a_max: 29.6, j_max: 372, actuators: [neck_yaw], joint: {scale: 1.0, offset: 0.0}}
+     v_max: 2.83, a_max: 35.5, j_max: 447, actuators: [neck_yaw], joint: {scale: 1.0, offset: 0.0}}
   - {name: head_roll, unit: rad, q_min: -0.3, q_max: 0.3, q0: 0.0,
-     v_max: 2.36, a_max: 29.6, j_max: 372, actuators: [neck_roll], joint: {scale: 1.0, offset: 0.0}}
+     v_max: 2.83, a_max: 35.5, j_max: 447, actuators: [neck_roll], joint: {scale: 1.0, offset: 0.0}}
   - {name: lip_corner_raise_left, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.47,
      v_max: 7.18, a_max: 155, j_max: 3370, actuators: [lip_corner_left], joint: {scale: 0.016, offset: -0.00752}}
   - {name: lip_corner_raise_right, unit: normalized, q_min: 0.0, q_max: 1.0, q0: 0.47,

@@ -15,7 +15,7 @@ from realm_sim.spec import ChannelSpec
 class Grounded:
     """The grounding path's output for one clip (channel units, spec order)."""
 
-    target: np.ndarray  # ticks x C: after smoothing, calibration and clamp, before Ruckig (held per frame)
+    target: np.ndarray  # ticks x C: after smoothing, calibration and clamp, before Ruckig (the frames' segments)
     command: np.ndarray  # ticks x C: Ruckig's output, one row per servo tick
     saturated: np.ndarray  # frames x C bool: frames whose target the clamp changed
     rate_hz: float  # servo rate
@@ -45,8 +45,6 @@ def ground(motion: FaceMotion, spec: ChannelSpec, rules: retarget.RetargetRules 
     else:
         q_ref = calibration.reference(q_smooth, neutral_frames, motion.fps)
     u = calibration.calibrate(q_smooth, q_ref, spec.vector("q0"))
-    command, saturated, guard_count = limiter.limit(u, v_smooth, a_smooth, spec, motion.fps)
-    ticks = command.shape[0] // motion.frames
-    target = np.repeat(np.clip(u, spec.vector("q_min"), spec.vector("q_max")), ticks, axis=0)
+    command, target, saturated, guard_count = limiter.limit(u, v_smooth, a_smooth, spec, motion.fps)
     return Grounded(target=target, command=command, saturated=saturated, rate_hz=spec.timing.servo_hz,
                     fps=float(motion.fps), guard_count=guard_count)

@@ -1,12 +1,18 @@
 """Safety stage: clamp targets to [q_min, q_max], then Ruckig at the servo rate (v, a, j per channel, no synchronisation).
 
-`Limiter` is the streaming form: `push(position, velocity, acceleration)` takes one frame's target
-state and returns that frame's servo ticks, one Ruckig update per tick; `limit` runs it over a whole
-clip, so offline and streaming paths share this code. Frame k's target is the smoothed state at the
-frame's start; during the frame's ticks Ruckig is steered to that state carried one frame ahead
-(p + v T + a T^2 / 2, v + a T, a), so that the command is where the motion is at the end of the frame.
-Carrying the acceleration as well as the velocity matters: without it a jerk-limited, time-optimal
-planner overshoots a moving target and falls into a limit cycle (docs/grounding.md).
+The target between two frames is the quintic Hermite segment that joins their smoothed states
+(position, velocity and acceleration): a continuous target at the servo rate (`push` returns it per
+tick, the tracking log's `target`). During a frame Ruckig is steered to the segment's end, so the
+command passes through each frame's state when the motion does. Ruckig extrapolates a reached target
+with its velocity and acceleration: a channel with loose limits, which would arrive early and then run
+ahead of the motion, is steered instead to the point of the segment it can reach exactly on time
+(found by bisection), after which it follows the motion. Carrying velocity and acceleration matters:
+without them a jerk-limited, time-optimal planner overshoots a moving target (docs/grounding.md).
+
+`Limiter` is the streaming form: `push(position, velocity, acceleration)` takes the state the target
+reaches at the end of the next frame and returns that frame's servo ticks, one Ruckig update per tick;
+`limit` runs it over a whole clip (the segment of frame k joins frames k and k+1), so offline and
+streaming paths share this code.
 
 Ruckig's free edition ignores position limits, so the limiter keeps the command inside itself:
   1. targets are clamped; velocity and acceleration are zeroed where the clamp acted or where they
@@ -25,13 +31,14 @@ Ruckig results other than Working/Finished raise `InputError`.
 from __future__ import annotations
 
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 
 from realm_sim.errors import InputError
 from realm_sim.spec import ChannelSpec
 
 _OK = (Result.Working, Result.Finished)
 _REPLANS = 4  # attempts per frame to keep a channel that would overshoot a bound inside
+_MOVING = 1e-3  # a target moving less than this fraction of the span per frame counts as held
 
 
 def clamp(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, q_min: np.ndarray,
@@ -94,6 +101,8 @@ class Limiter:
         self._ruckig = Ruckig(n, self.dt_s)
         self._input, self._output = InputParameter(n), OutputParameter(n)
         self._input.synchronization = Synchronization.No
+        self._plan = Trajectory(n)  # the frame's plan
+        self._one, self._one_input, self._one_plan = Ruckig(1, self.dt_s), InputParameter(1), Trajectory(1)
         self._input.max_velocity = self.v_max.tolist()
         self._input.max_acceleration = self.a_max.tolist()
         self._input.max_jerk = self.j_max.tolist()
@@ -101,7 +110,7 @@ class Limiter:
         self._input.current_position = start.tolist()
         self._input.current_velocity = [0.0] * n
         self._input.current_acceleration = [0.0] * n
-        self._set_ruckig_target(start.tolist(), [0.0] * n, [0.0] * n)
+        self._state = [start, np.zeros(n), np.zeros(n)]  # the target's state at the next frame's start
         tolerance = 1e-9 * (self.q_max - self.q_min)  # floating-point noise at a bound is not a violation
         self._lo, self._hi = (self.q_min - tolerance).tolist(), (self.q_max + tolerance).tolist()
         self._tick = 0
@@ -129,40 +138,118 @@ class Limiter:
         cap = np.minimum(np.minimum(gap / (2 * t), braking_velocity(gap / 2, self.a_max, self.j_max)), self.v_max)
         return np.where(unsafe, np.clip(v, -cap, cap), v), np.where(unsafe, 0.0, a)
 
-    def targets(self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray):
-        """Frame target states (at each frame's start; C or T x C) -> (clamped position, clamp-changed mask,
-        Ruckig target = the state one frame ahead, clamped and made safe: position, velocity, acceleration)."""
+    def frame_states(self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray):
+        """Frame target states (C or T x C) -> (position, velocity, acceleration, clamp-changed mask): clamped
+        and made safe, as every state the target passes through."""
         position, velocity, acceleration, saturated = clamp(position, velocity, acceleration,
                                                             self.q_min, self.q_max)
-        t = self.frame_s
-        ahead, v_ahead, a_ahead, _ = clamp(position + velocity * t + 0.5 * acceleration * t * t,
-                                           velocity + acceleration * t, acceleration, self.q_min, self.q_max)
-        v_ahead, a_ahead = self.safe_state(ahead, v_ahead, a_ahead)
-        return position, saturated, ahead, v_ahead, a_ahead
+        velocity, acceleration = self.safe_state(position, velocity, acceleration)
+        return position, velocity, acceleration, saturated
 
-    def set_target(self, position: np.ndarray, velocity: np.ndarray,
-                   acceleration: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Streaming, tick by tick: set one frame's target, then call `update()` once per tick.
-        Returns (clamped position, clamp-changed mask). `push` also re-runs a frame that would leave
-        the range; `set_target` + `update` leave that to the final clip of `guard`."""
-        position, saturated, *ruckig_target = self.targets(position, velocity, acceleration)
-        self._set_ruckig_target(*(x.tolist() for x in ruckig_target))
-        return position, saturated
+    def start(self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
+        """Set the target's state at the start of the first frame (default: `initial` at rest); returns
+        its clamp-changed mask. The command itself still starts from `initial` at rest."""
+        *self._state, saturated = self.frame_states(position, velocity, acceleration)
+        return saturated
 
-    def _set_ruckig_target(self, position, velocity, acceleration) -> None:
-        self._input.target_position = list(position)
-        self._input.target_velocity = list(velocity)
-        self._input.target_acceleration = list(acceleration)
+    def rest_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The state to push when no new target comes (the live watchdog): where the last frame's target
+        comes to rest if it stops now with a jerk-limited stop, at rest (so the command never turns back)."""
+        p, v, a = self._state
+        stop = np.clip(p + stopping_distance(v, a, self.a_max, self.j_max), self.q_min, self.q_max)
+        return stop, np.zeros_like(stop), np.zeros_like(stop)
 
-    def run_frame(self, position, velocity, acceleration) -> np.ndarray:
-        """Steer Ruckig to one (already safe) target state for one frame's ticks -> unguarded commands.
+    def push(self, position: np.ndarray, velocity: np.ndarray,
+             acceleration: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Play one frame whose target ends at this state -> (commands, targets: ticks x C each; mask C).
 
-        A channel whose ticks would leave the range, or whose state at the frame's end could no longer
-        stop inside it, has the frame re-run from its start, told to stop short of its target."""
-        self._set_ruckig_target(position, velocity, acceleration)
+        The target runs along the segment from the previous frame's end (or `start`'s state) to this state."""
+        *end, saturated = self.frame_states(position, velocity, acceleration)
+        segment = _Segment(*self._state, *end, self.frame_s)
+        self._state = end
+        targets = np.clip(segment.position(np.arange(self.ticks_per_frame) * self.dt_s), self.q_min, self.q_max)
+        return self.guard(self.run_frame(segment)), targets, saturated
+
+    def _steer(self, position, velocity, acceleration, duration_s: float) -> None:
+        """Set Ruckig's target: channels that can reach it within `duration_s` arrive exactly then, the others
+        as fast as their limits allow.
+
+        Ruckig extrapolates a reached target with its velocity and acceleration, so a channel with loose
+        limits that arrived early would run ahead of the motion (and have to come back). Time
+        synchronisation with a minimum duration makes those channels arrive on time; a channel that
+        needs longer is left unsynchronised, so a slow channel never slows a fast one. A target that
+        barely moves is left unsynchronised too: it is held, so arriving early is harmless, and a
+        synchronised channel at rest could be sent on a needless excursion."""
+        p, v, a = (np.array(x, dtype=float) for x in (position, velocity, acceleration))
+        inp = self._input
+        inp.per_dof_synchronization, inp.minimum_duration = None, None
+        if not self._plans(p, v, a):
+            self._hold_unplannable(p, v, a)
+        t = duration_s
+        moving = np.abs(v) * t + 0.5 * np.abs(a) * t * t > _MOVING * (self.q_max - self.q_min)
+        early = moving & (np.asarray(self._plan.independent_min_durations) <= t)
+        # a channel joins only if it can arrive exactly at t on its own (a profile of that duration exists), so
+        # that no channel stretches the synchronised ones
+        early &= [bool(e) and self._single_duration_s(k, (p[k], v[k], a[k]), t) <= t * (1 + 1e-9)
+                  for k, e in enumerate(early)]
+        if early.any():
+            inp.per_dof_synchronization = [Synchronization.Time if e else Synchronization.No for e in early]
+            inp.minimum_duration = t
+            if not self._plans(p, v, a):
+                inp.per_dof_synchronization, inp.minimum_duration = None, None
+                self._plans(p, v, a)
+
+    def _plans(self, p, v, a) -> bool:
+        """Set the target state; whether Ruckig can plan to it from the current state (plan in `_plan`)."""
+        inp = self._input
+        inp.target_position, inp.target_velocity, inp.target_acceleration = p.tolist(), v.tolist(), a.tolist()
+        try:
+            return self._ruckig.calculate(inp, self._plan) in _OK
+        except RuckigError:
+            return False
+
+    def _hold_unplannable(self, p, v, a) -> None:
+        """Ruckig has numerical corners (tiny moves between tiny states) where it cannot plan. Find the
+        channels concerned one by one; drop their target's acceleration, or else hold them where they are
+        (in place in p, v, a); raise if Ruckig still cannot plan."""
+        for k in range(len(p)):
+            for target in ((p[k], v[k], a[k]), (p[k], v[k], 0.0), (self._input.current_position[k], 0.0, 0.0)):
+                if np.isfinite(self._single_duration_s(k, target)):
+                    p[k], v[k], a[k] = target
+                    break
+        if not self._plans(p, v, a):
+            raise InputError(f"{self.spec.path}: Ruckig cannot plan to the target at tick {self._tick}; "
+                             "check the channel limits v_max, a_max, j_max")
+
+    def _single_duration_s(self, k: int, target, minimum_s: float | None = None) -> float:
+        """Duration of channel k's plan alone from its current state to `target` (p, v, a), at least
+        `minimum_s` when given; inf where Ruckig cannot plan it."""
+        one, inp = self._one_input, self._input
+        one.current_position = [inp.current_position[k]]
+        one.current_velocity = [inp.current_velocity[k]]
+        one.current_acceleration = [inp.current_acceleration[k]]
+        one.max_velocity, one.max_acceleration, one.max_jerk = [self.v_max[k]], [self.a_max[k]], [self.j_max[k]]
+        one.target_position, one.target_velocity, one.target_acceleration = ([float(x)] for x in target)
+        one.minimum_duration = minimum_s
+        try:
+            ok = self._one.calculate(one, self._one_plan) in _OK
+        except RuckigError:
+            ok = False
+        return self._one_plan.duration if ok else np.inf
+
+    def run_frame(self, segment: "_Segment") -> np.ndarray:
+        """Steer Ruckig along one frame's segment -> unguarded commands (ticks x C).
+
+        Ruckig is steered to the segment's end, to arrive at the frame's end (`_steer`); steering to points
+        inside the frame was tried and is worse: a channel whose limits bind then chases a nearby state
+        with the motion's velocity, which needs a run-up (moving away first). A channel whose ticks would
+        leave the range, or whose state at the frame's end could no longer stop inside it, has the frame
+        re-run from its start, told to stop short of the segment's end."""
+        position, velocity, acceleration = segment.end
         start = (list(self._input.current_position), list(self._input.current_velocity),
                  list(self._input.current_acceleration), self._tick)
         for attempt in range(_REPLANS):
+            self._steer(position, velocity, acceleration, self.frame_s)
             block = np.array(self._ticks(self.ticks_per_frame))
             stop = stopping_distance(np.array(self._input.current_velocity),
                                      np.array(self._input.current_acceleration), self.a_max, self.j_max)
@@ -172,11 +259,11 @@ class Limiter:
             outside = (above > 0) | (below > 0)
             if not outside.any() or attempt == _REPLANS - 1:
                 break
-            target = np.array(self._input.target_position)
-            target = np.clip(target - 2 * np.maximum(above, 0) + 2 * np.maximum(below, 0), self.q_min, self.q_max)
-            velocity = np.where(outside, 0.0, self._input.target_velocity)
-            acceleration = np.where(outside, 0.0, self._input.target_acceleration)
-            self._set_ruckig_target(target.tolist(), velocity.tolist(), acceleration.tolist())
+            margin = 1e-8 * (self.q_max - self.q_min)  # beyond Ruckig's rounding at a bound
+            short = np.clip(position - np.where(above > 0, 2 * above + margin, 0.0)
+                            + np.where(below > 0, 2 * below + margin, 0.0), self.q_min, self.q_max)
+            position = np.where(outside, short, position)
+            velocity, acceleration = (np.where(outside, 0.0, x) for x in (velocity, acceleration))
             (self._input.current_position, self._input.current_velocity,
              self._input.current_acceleration, self._tick) = start
         return block
@@ -187,18 +274,9 @@ class Limiter:
         self.guard_count += int(np.count_nonzero(np.abs(guarded - command) > 1e-9 * (self.q_max - self.q_min)))
         return guarded
 
-    def push(self, position: np.ndarray, velocity: np.ndarray,
-             acceleration: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Streaming: one frame's target state -> (commands ticks x C, clamp-changed mask C)."""
-        _, saturated, *ruckig_target = self.targets(position, velocity, acceleration)
-        return self.guard(self.run_frame(*(x.tolist() for x in ruckig_target))), saturated
-
-    def update(self) -> list[float]:
-        """One servo tick: one Ruckig update; returns the unguarded command (C)."""
-        return self._ticks(1)[0]
-
     def _ticks(self, count: int) -> list[list[float]]:
-        """`count` Ruckig updates (one per tick), each passing its output on as the next input state."""
+        """`count` Ruckig updates (one per tick) along the current plan, each passing its output on as the next
+        input state."""
         update, inp, out = self._ruckig.update, self._input, self._output
         rows = []
         try:
@@ -211,16 +289,56 @@ class Limiter:
                 rows.append(out.new_position)
                 self._tick += 1
         except RuckigError as err:
-            raise InputError(f"{self.spec.path}: Ruckig refused the input at tick {self._tick} ({err})") from None
+            raise InputError(f"{self.spec.path}: Ruckig refused the input at tick {self._tick} "
+                             f"({str(err).strip().splitlines()[0]})") from None
         return rows
 
 
 def limit(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, spec: ChannelSpec,
-          fps: float, initial: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-    """Offline: frame target states (T x C each) -> (commands T*ticks_per_frame x C, saturated T x C, guard count).
+          fps: float, initial: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Offline: frame target states (T x C each) -> (commands, targets: T*ticks_per_frame x C each;
+    saturated T x C; guard count).
 
-    The same `Limiter` as streaming; the per-frame target preparation is done for all frames at once."""
+    The same `Limiter` as streaming: frame k's segment joins frames k and k+1; the last frame's ends at
+    its state carried one frame on along its own quadratic (p + v T + a T^2 / 2, v + a T, a)."""
     limiter = Limiter(spec, fps, initial)
-    _, saturated, *ruckig_target = limiter.targets(position, velocity, acceleration)
-    blocks = [limiter.run_frame(p, v, a) for p, v, a in zip(*(x.tolist() for x in ruckig_target))]
-    return limiter.guard(np.concatenate(blocks)), saturated, limiter.guard_count
+    position, velocity, acceleration = (np.asarray(x, float) for x in (position, velocity, acceleration))
+    t = limiter.frame_s
+    last = (position[-1] + velocity[-1] * t + 0.5 * acceleration[-1] * t * t,
+            velocity[-1] + acceleration[-1] * t, acceleration[-1])
+    saturated = np.array([limiter.start(position[0], velocity[0], acceleration[0])] +
+                         [clamp(p, v, a, limiter.q_min, limiter.q_max)[3]
+                          for p, v, a in zip(position[1:], velocity[1:], acceleration[1:])])
+    ends = list(zip(position[1:], velocity[1:], acceleration[1:])) + [last]
+    commands, targets, _ = zip(*(limiter.push(*end) for end in ends))
+    return np.concatenate(commands), np.concatenate(targets), saturated, limiter.guard_count
+
+
+class _Segment:
+    """The quintic Hermite curve joining two states (p, v, a) over one frame of duration T, per channel."""
+
+    def __init__(self, p0, v0, a0, p1, v1, a1, duration_s: float):
+        T = duration_s
+        self.end = (p1, v1, a1)
+        # p(t) = sum c_i t^i with p, v, a matching at both ends
+        d = p1 - p0 - v0 * T - 0.5 * a0 * T * T
+        e = v1 - v0 - a0 * T
+        f = a1 - a0
+        self.c = np.array([p0, v0, 0.5 * a0,
+                           (10 * d - 4 * e * T + 0.5 * f * T * T) / T ** 3,
+                           (-15 * d + 7 * e * T - f * T * T) / T ** 4,
+                           (6 * d - 3 * e * T + 0.5 * f * T * T) / T ** 5])
+
+    def position(self, t_s) -> np.ndarray:
+        """Positions at times t_s (shape K) -> K x C."""
+        t = np.asarray(t_s, float)[:, None]
+        return sum(self.c[i] * t ** i for i in range(6))
+
+    def state(self, t_s):
+        """(position, velocity, acceleration) at time t_s (scalar or per channel)."""
+        t = np.asarray(t_s, float)
+        c = self.c
+        p = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
+        v = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
+        a = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
+        return p, v, a

@@ -10,10 +10,13 @@ twin is commanded and stepped.
 Playout schedule: frame k is due at the servo tick at  origin + k / fps + model latency + margin,
 where origin is the audio clock's zero (the start of the first chunk) and the model latency is
 `RealmStream.latency_s` ((W + 1) / fps). Servo tick n of the run is at origin + model latency + margin
-+ n / servo_hz, so frame k's ticks are n = k * ticks_per_frame ... (k + 1) * ticks_per_frame - 1, as
-in the offline path. Watchdog: a frame not ready when its slot starts is a deadline miss; the slot
-holds the last target that was sent, with zero velocity and acceleration (the Limiter decelerates
-within its limits), and the frame, when it comes, is dropped (the schedule never slips, so the face
++ n / servo_hz, so frame k's ticks are n = k * ticks_per_frame ... (k + 1) * ticks_per_frame - 1. In
+that slot the Limiter's target runs from frame k-1's state to frame k's (offline, where the next frame
+is known, frame k's slot runs from frame k's state to frame k+1's): the live command is one frame
+(33 ms at 30 fps) behind the offline one. Watchdog: a frame not ready when its slot starts is a deadline
+miss; the slot brings the target to rest where a jerk-limited stop from its last state ends
+(`Limiter.rest_state`) and holds it there, so the command decelerates within its limits and never turns
+back, and the frame, when it comes, is dropped (the schedule never slips, so the face
 stays a fixed delay behind the speech). Dropped frames still go through the smoother and calibration,
 so that the filters see every frame. A servo tick run late (the loop was busy) is counted apart.
 
@@ -379,7 +382,7 @@ class LiveResult:
     """What a live run produced: the twin's log, the targets, the motion and the latency record."""
 
     sim: SimResult
-    target: np.ndarray  # ticks x C, clamped frame targets as sent to the limiter (held ones included)
+    target: np.ndarray  # ticks x C, the target at the servo rate (the Limiter's segments; held ones included)
     saturated: np.ndarray  # frames x C
     motion: FaceMotion | None
     latency: dict
@@ -438,7 +441,6 @@ def run_live(policy, source, spec: ChannelSpec, clock, config: LiveConfig | None
     missed, dropped = [], []
     commands, targets, achieved, forces, saturated = [], [], [], [], []
     late_ticks, max_late = 0, 0.0
-    hold = q0.copy()
     block = block_target = None
     ended = "input ended"
     view = None
@@ -521,13 +523,12 @@ def run_live(policy, source, spec: ChannelSpec, clock, config: LiveConfig | None
                         break
                     frame = frames.pop(slot, None)
                     if frame is not None:
-                        block, mask = limiter.push(frame.target, frame.velocity, frame.acceleration)
-                        hold = np.clip(frame.target, q_min, q_max)
+                        state = (frame.target, frame.velocity, frame.acceleration)
                         first_tick[slot] = now
-                    else:  # the watchdog: hold the last target, at rest
+                    else:  # the watchdog: bring the target to rest and hold it there
                         missed.append(slot)
-                        block, mask = limiter.push(hold, np.zeros_like(hold), np.zeros_like(hold))
-                    block_target = hold.copy()
+                        state = limiter.rest_state()
+                    block, block_target, mask = limiter.push(*state)
                     saturated.append(mask)
                     if view is not None:
                         if slot and commands:
@@ -546,7 +547,7 @@ def run_live(policy, source, spec: ChannelSpec, clock, config: LiveConfig | None
                 twin.step(steps)
                 forces.append(twin.actuator_force())
                 commands.append(u)
-                targets.append(block_target)
+                targets.append(block_target[n % tpf])
                 if n % tpf == tpf - 1 and twin.data.warning.number.any():
                     name, count = next(iter(twin.warnings().items()))
                     raise SimulationError(f"simulation diverged: MuJoCo warning {name} at tick {n} "

@@ -27,8 +27,10 @@ def test_shapes_rates_and_target_definition():
     rules = retarget.load_rules()
     q_s, _, _ = smoothing.smooth(retarget.retarget(motion, rules, SPEC), 30.0)
     u = Q0 + q_s - q_s[:30].mean(axis=0)
-    assert np.allclose(g.target[::10], np.clip(u, Q_MIN, Q_MAX))
-    assert np.allclose(g.target[5::10], g.target[::10])  # held over the frame's ticks
+    assert np.allclose(g.target[::10], np.clip(u, Q_MIN, Q_MAX))  # the frame's own state at its first tick
+    # between frames the target moves continuously: no tick steps further than the frames around it
+    step = np.abs(np.diff(g.target, axis=0)).reshape(-1)
+    assert step.max() <= np.abs(np.diff(np.clip(u, Q_MIN, Q_MAX), axis=0)).max()
 
 
 def test_calibration_removes_the_subjects_resting_face():

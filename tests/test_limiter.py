@@ -57,7 +57,7 @@ def test_any_finite_motion_gives_safe_commands(motion):
 @given(arrays(np.float64, (24, len(SPEC)), elements=finite), arrays(np.float64, (24, len(SPEC)), elements=finite),
        arrays(np.float64, (24, len(SPEC)), elements=finite))
 def test_limiter_alone_with_wild_target_states(position, velocity, acceleration):
-    command, saturated, guard = limiter.limit(position, velocity, acceleration, SPEC, 30.0)
+    command, _, saturated, guard = limiter.limit(position, velocity, acceleration, SPEC, 30.0)
     assert_safe(command)
     assert guard == 0
     assert np.array_equal(saturated, (position < Q_MIN - 1e-9) | (position > Q_MAX + 1e-9))
@@ -69,7 +69,7 @@ def test_binding_limiter_lags_target_and_stays_inside():
     t = np.arange(frames)
     position = np.where(((t // 3) % 2 == 0)[:, None], Q_MAX, Q_MIN)
     zeros = np.zeros_like(position)
-    command, _, guard = limiter.limit(position, zeros, zeros, SPEC, fps)
+    command, _, _, guard = limiter.limit(position, zeros, zeros, SPEC, fps)
     target = np.repeat(position, 10, axis=0)
     assert_safe(command)
     assert guard == 0
@@ -85,9 +85,9 @@ def test_channels_are_not_time_synchronised():
     position = np.tile(Q0, (30, 1))
     position[:, i_lid] = Q0[i_lid] - 0.2  # small fast move
     zeros = np.zeros_like(position)
-    alone, _, _ = limiter.limit(position, zeros, zeros, SPEC, 30.0)
+    alone, *_ = limiter.limit(position, zeros, zeros, SPEC, 30.0)
     position[:, i_head] = Q_MAX[i_head]  # add a large slow move on another channel
-    both, _, _ = limiter.limit(position, zeros, zeros, SPEC, 30.0)
+    both, *_ = limiter.limit(position, zeros, zeros, SPEC, 30.0)
     assert np.array_equal(both[:, i_lid], alone[:, i_lid])
     lid_done = np.argmax(np.abs(both[:, i_lid] - position[0, i_lid]) < 1e-6)
     head_done = np.argmax(np.abs(both[:, i_head] - position[0, i_head]) < 1e-6)
@@ -98,20 +98,36 @@ def test_streaming_push_equals_offline_limit():
     rng = np.random.default_rng(3)
     position = Q0 + rng.normal(0, 0.3, (20, len(SPEC))) * (Q_MAX - Q_MIN)
     velocity, acceleration = rng.normal(0, 2, position.shape), rng.normal(0, 50, position.shape)
-    offline, saturated, _ = limiter.limit(position, velocity, acceleration, SPEC, 30.0)
+    offline, target, saturated, _ = limiter.limit(position, velocity, acceleration, SPEC, 30.0)
     lim = limiter.Limiter(SPEC, 30.0)
-    blocks, flags = zip(*(lim.push(p, v, a) for p, v, a in zip(position, velocity, acceleration)))
+    flags = [lim.start(position[0], velocity[0], acceleration[0])]
+    t = 1 / 30.0
+    last = (position[-1] + velocity[-1] * t + 0.5 * acceleration[-1] * t * t, velocity[-1] + acceleration[-1] * t,
+            acceleration[-1])
+    ends = list(zip(position[1:], velocity[1:], acceleration[1:])) + [last]
+    blocks, targets, masks = zip(*(lim.push(*end) for end in ends))
     assert np.allclose(np.concatenate(blocks), offline, atol=1e-12)
-    assert np.array_equal(np.array(flags), saturated)
+    assert np.allclose(np.concatenate(targets), target, atol=1e-12)
+    assert np.array_equal(np.array(flags + list(masks[:-1])), saturated)
 
 
-def test_single_tick_updates_match_frames():
-    lim = limiter.Limiter(SPEC, 30.0)
-    lim.set_target(Q0 + 0.1, np.zeros(len(SPEC)), np.zeros(len(SPEC)))
-    ticks = np.array([lim.update() for _ in range(10)])
-    ref = limiter.Limiter(SPEC, 30.0)
-    _, _, *target = ref.targets(Q0 + 0.1, np.zeros(len(SPEC)), np.zeros(len(SPEC)))
-    assert np.allclose(ticks, ref.run_frame(*(x.tolist() for x in target)))
+def test_target_joins_the_frame_states_and_the_command_follows_it():
+    """The servo-rate target passes through every frame's state at the frame's first tick; on a motion well
+    inside the limits the command stays on it (no lag, no running ahead)."""
+    t = np.arange(90) / 30.0
+    i = SPEC.index("head_yaw")
+    position = np.tile(Q0, (90, 1))
+    position[:, i] = 0.1 * np.sin(2 * np.pi * 0.5 * t)
+    velocity, acceleration = np.zeros_like(position), np.zeros_like(position)
+    velocity[:, i] = 0.1 * np.pi * np.cos(2 * np.pi * 0.5 * t)
+    acceleration[:, i] = -0.1 * np.pi ** 2 * np.sin(2 * np.pi * 0.5 * t)
+    command, target, _, _ = limiter.limit(position, velocity, acceleration, SPEC, 30.0)
+    assert np.allclose(target[::10, i], position[:, i], atol=1e-12)
+    tick_t = np.arange(900) / 300.0
+    # the quintic segments join the frames (the last frame ends on its own quadratic: left out)
+    assert np.allclose(target[:-10, i], 0.1 * np.sin(2 * np.pi * 0.5 * tick_t[:-10]), atol=1e-6)
+    # once past the start from rest, the command stays on the target between the frames too
+    assert np.abs(command[150:, i] - target[150:, i]).max() < 0.002 * SPEC["head_yaw"].span
 
 
 @pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
@@ -129,9 +145,8 @@ def test_servo_rate_must_be_a_multiple_of_fps():
 def test_invalid_ruckig_result_raises():
     lim = limiter.Limiter(SPEC, 30.0)
     lim._input.max_jerk = [-1.0] * len(SPEC)  # corrupt the limits behind the limiter's back
-    lim.set_target(Q0, np.zeros(len(SPEC)), np.zeros(len(SPEC)))
     with pytest.raises(InputError, match="Ruckig"):
-        lim.update()
+        lim.push(Q0 + 0.1, np.zeros(len(SPEC)), np.zeros(len(SPEC)))
 
 
 def test_clamp_zeroes_velocity_where_clamped_or_pointing_out():

@@ -106,7 +106,8 @@ def test_live_as_fast_as_possible_matches_the_offline_path(files, fast_run):
     # newest frame, so it lags and overshoots a little where the centred one interpolates), and the online
     # reference (a running mean until frame N, then the mean of N causally smoothed frames).
     span = spec.vector("q_max") - spec.vector("q_min")
-    error = np.abs(commands - offline.command)[30 * 10:] / span
+    # the live command runs one frame (10 ticks) behind the offline one (realm_sim.live: playout schedule)
+    error = np.abs(commands[10:] - offline.command[:-10])[30 * 10:] / span
     assert error.max() < 0.03, (error.max(), spec.names[int(error.max(axis=0).argmax())])
     assert np.sqrt((error ** 2).mean(axis=0)).max() < 0.01
     assert (np.ptp(offline.command, axis=0) / span).max() > 0.1  # the comparison is not of a still face
@@ -158,10 +159,11 @@ def test_a_stalled_chunk_becomes_held_targets_and_counted_misses(files, tmp_path
     assert result.frames == math.floor(SECONDS * FPS)  # then it resumed to the end
     assert all(lat["per_frame"]["first_tick_s"][k] is None for k in expected)
 
-    # Held: the target stays at the last frame's before the stall, and the command comes to rest there.
+    # Held: in the first missed slot the target comes to rest (where a jerk-limited stop from its last state
+    # ends), then stays there, and the command comes to rest there too.
     first, last = expected[0] * 10, (expected[-1] + 1) * 10
-    held = result.target[first:last]
-    assert np.array_equal(held, np.repeat(result.target[first - 1][None], last - first, axis=0))
+    held = result.target[first + 10:last]
+    assert np.array_equal(held, np.repeat(held[:1], last - first - 10, axis=0))
     velocity = np.abs(np.diff(result.sim.command[first - 1:last], axis=0)) * 300
     assert (velocity[-1] <= 0.05 * spec.vector("v_max") + 1e-9).all()
     assert (velocity[-1] <= velocity[0] + 1e-9).all()

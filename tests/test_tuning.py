@@ -184,7 +184,7 @@ def small_sweep(tmp_path_factory):
     motion = folder / "listener.npz"
     save_motion_npz(motion, _listener_motion())
     grid = _grid(folder, {"groups": {"eyelids": {"v_max": {"scale": [0.35, 0.6, 1.5]}},
-                                     "head": {"limits": {"scale": [0.7, 1.5, 2.5]}}}})
+                                     "head": {"v_max": {"scale": [0.2, 0.7, 1.5]}}}})
     out = folder / "out"
     assert cli.main(["tune", "--motion", str(motion), "--grid", str(grid), "--workers", "2",
                      "--out", str(out), "--no-progress"]) == 0
@@ -192,10 +192,13 @@ def small_sweep(tmp_path_factory):
 
 
 def test_looser_velocity_limits_never_rate_limit_more(small_sweep):
-    """Eyelids sweep v_max alone, the head v_max, a_max and j_max together: looser never rate-limits more."""
+    """Eyelids and head sweep v_max alone (the issue's "looser velocity limits"): looser never rate-limits more.
+
+    Loosening a_max and j_max too is left out of this check: it changes the shape of Ruckig's jerk-limited
+    path between two frames, so a few more ticks can cross the 1%-of-span line without any binding."""
     with open(small_sweep / tuning.RESULTS_CSV) as f:
         rows = list(csv.DictReader(f))
-    for group, column in (("eyelids", "v_max_scale"), ("head", "limits_scale")):
+    for group, column in (("eyelids", "v_max_scale"), ("head", "v_max_scale")):
         done = sorted((float(r[column]), float(r["rate_limited_fraction"]))
                       for r in rows if r["group"] == group and r["status"] == "ok")
         assert len(done) >= 3, f"{group}: too few settings ran: {rows}"
