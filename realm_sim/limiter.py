@@ -4,10 +4,12 @@ The target between two frames is the quintic Hermite segment that joins their sm
 (position, velocity and acceleration): a continuous target at the servo rate (`push` returns it per
 tick, the tracking log's `target`). During a frame Ruckig is steered to the segment's end, so the
 command passes through each frame's state when the motion does. Ruckig extrapolates a reached target
-with its velocity and acceleration: a channel with loose limits, which would arrive early and then run
-ahead of the motion, is steered instead to the point of the segment it can reach exactly on time
-(found by bisection), after which it follows the motion. Carrying velocity and acceleration matters:
-without them a jerk-limited, time-optimal planner overshoots a moving target (docs/grounding.md).
+with its velocity and acceleration, so a channel with loose limits that arrived early would run ahead
+of the motion and have to turn back: channels that can reach the frame's end in time are
+time-synchronised to arrive exactly then (each only if it can alone, so none stretches the others),
+the rest go as fast as their limits allow, unsynchronised, so a slow channel never slows a blink.
+Carrying velocity and acceleration matters: without them a jerk-limited, time-optimal planner
+overshoots a moving target (docs/grounding.md).
 
 `Limiter` is the streaming form: `push(position, velocity, acceleration)` takes the state the target
 reaches at the end of the next frame and returns that frame's servo ticks, one Ruckig update per tick;
@@ -80,7 +82,7 @@ def braking_velocity(distance: np.ndarray, a_max: np.ndarray, j_max: np.ndarray)
 
 
 class Limiter:
-    """Per-channel jerk-limited tracking of frame targets at the servo rate (one Ruckig, Synchronization.No)."""
+    """Per-channel jerk-limited tracking of frame targets at the servo rate (one 21-DoF Ruckig)."""
 
     def __init__(self, spec: ChannelSpec, fps: float, initial: np.ndarray | None = None):
         self.spec = spec
