@@ -1,12 +1,16 @@
-"""Crash-safe output: files and folders are written under a temporary name, then renamed."""
+"""Crash-safe files: written under a temporary name, then renamed; `.npz` read and written in one place."""
 
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import shutil
 import tempfile
+import zipfile
 from pathlib import Path
+
+import numpy as np
 
 from realm_sim.errors import InputError
 
@@ -57,3 +61,30 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def save_npz(path: str | os.PathLike, arrays: dict) -> None:
+    """Write arrays as a compressed `.npz`, atomically and reproducibly: the zip entries carry a fixed date,
+    so the same arrays give the same bytes (np.savez stamps the current time)."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for key, value in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w") as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buffer.getvalue())
+
+
+def load_npz(path: str | os.PathLike) -> dict:
+    """Every array of an `.npz` file; a missing or unreadable file is an InputError naming it."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise InputError(f"{path}: file not found") from None
+    except Exception as err:  # zipfile, pickle and value errors of a corrupt file
+        raise InputError(f"{path}: not a readable .npz file ({err})") from None

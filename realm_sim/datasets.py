@@ -21,6 +21,7 @@ import numpy as np
 
 from realm_sim import audio
 from realm_sim.errors import InputError
+from realm_sim.atomic import load_npz, save_npz
 from realm_sim.motion import FaceMotion, load_motion_npz
 
 SYNTH_FILES = ("speaker.wav", "speaker.npz", "listener.npz")
@@ -361,22 +362,17 @@ class NormStats:
         return (z * self.motion_std + self.motion_mean).astype(np.float32)
 
     def save(self, path: str | os.PathLike) -> None:
-        from realm_sim.synth import save_npz_deterministic
-        save_npz_deterministic(path, {"audio_mean": self.audio_mean, "audio_std": self.audio_std,
+        save_npz(path, {"audio_mean": self.audio_mean, "audio_std": self.audio_std,
                                       "motion_mean": self.motion_mean, "motion_std": self.motion_std})
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "NormStats":
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as d:
-                arrays = {k: d[k].astype(np.float32) for k in ("audio_mean", "audio_std", "motion_mean", "motion_std")}
-        except FileNotFoundError:
-            raise InputError(f"{path}: normalisation statistics not found") from None
-        except KeyError as err:
-            raise InputError(f"{path}: missing array {err}") from None
-        except Exception as err:
-            raise InputError(f"{path}: not a readable .npz ({err})") from None
+        stored = load_npz(path)
+        missing = [k for k in ("audio_mean", "audio_std", "motion_mean", "motion_std") if k not in stored]
+        if missing:
+            raise InputError(f"{path}: missing array '{missing[0]}'")
+        arrays = {k: stored[k].astype(np.float32) for k in ("audio_mean", "audio_std", "motion_mean", "motion_std")}
         for k in ("audio_std", "motion_std"):
             if np.any(arrays[k] <= 0) or not np.all(np.isfinite(arrays[k])):
                 raise InputError(f"{path}: '{k}' must be positive and finite")

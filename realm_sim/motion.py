@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from realm_sim import constants
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import load_npz, save_npz
 from realm_sim.errors import InputError
 
 
@@ -80,13 +80,7 @@ def validate_motion(motion: FaceMotion, source: str = "motion") -> FaceMotion:
 def load_motion_npz(path: str | os.PathLike) -> FaceMotion:
     """Read a face-motion `.npz` (robot preset or expression/pose preset)."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except Exception as err:  # zipfile / pickle / value errors from a corrupt file
-        raise InputError(f"{path}: not a readable .npz file ({err})") from None
+    arrays = load_npz(path)
     if "blendshapes" in arrays:
         x_key, r_key = "blendshapes", "head"
     elif "expression" in arrays:
@@ -116,9 +110,7 @@ def save_motion_npz(path: str | os.PathLike, motion: FaceMotion) -> None:
               "fps": np.float64(motion.fps), "names": np.array(motion.names)}
     if motion.gate is not None:
         arrays["gate"] = np.asarray(motion.gate, dtype=np.float32)
-    with atomic_path(Path(path).with_suffix(".npz")) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+    save_npz(Path(path).with_suffix(".npz"), arrays)
 
 
 def neutral_motion(frames: int, fps: float = constants.DEFAULT_FPS) -> FaceMotion:

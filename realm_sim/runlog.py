@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import atomic_path, load_npz, save_npz
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, save_motion_npz
 from realm_sim.sim import SimResult
@@ -44,10 +44,8 @@ _LIMITS = (("velocity", "v_max", 1), ("acceleration", "a_max", 2), ("jerk", "j_m
 
 def save_commands(path: str | os.PathLike, commands: np.ndarray, spec: ChannelSpec, rate_hz: float) -> None:
     """Write a command stream (ticks x C, spec order, channel units) as a channel-space `.npz`."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, channels=np.array(spec.names), commands=np.asarray(commands, dtype=np.float64),
-                     rate_hz=np.float64(rate_hz))
+    save_npz(path, {"channels": np.array(spec.names), "commands": np.asarray(commands, dtype=np.float64),
+                    "rate_hz": np.float64(rate_hz)})
 
 
 def load_commands(path: str | os.PathLike, spec: ChannelSpec) -> np.ndarray:
@@ -60,13 +58,7 @@ def load_commands(path: str | os.PathLike, spec: ChannelSpec) -> np.ndarray:
     limits). Every error names the file and the first offending tick and channel.
     """
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except Exception as err:  # zipfile, pickle and value errors of a corrupt file
-        raise InputError(f"{path}: not a readable .npz file ({err})") from None
+    arrays = load_npz(path)
     for key in ("channels", "commands", "rate_hz"):
         if key not in arrays:
             raise InputError(f"{path}: missing array '{key}' (a channel-space file has channels, commands, rate_hz)")
@@ -301,8 +293,7 @@ def write_run(folder: str | os.PathLike, result: SimResult, spec: ChannelSpec, *
     if motion is not None:
         save_motion_npz(folder / MOTION_FILE, motion)
     save_commands(folder / COMMANDS_FILE, result.command, spec, result.servo_hz)
-    with np.load(folder / COMMANDS_FILE, allow_pickle=False) as data:
-        commands_read_back = data["commands"]
+    commands_read_back = load_npz(folder / COMMANDS_FILE)["commands"]
     write_tracking(folder / TRACKING_FILE, result, target, spec.names)
     summary = summarize(result, spec, target=target, saturated=saturated, fps=fps,
                         force_limit=force_limit, commands=commands_read_back)

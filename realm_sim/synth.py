@@ -17,9 +17,7 @@ Conventions (the shared detectors' terms, so the truth can be checked from the s
 
 from __future__ import annotations
 
-import io
 import json
-import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -29,6 +27,7 @@ import scipy.signal
 from realm_sim import audio, constants
 from realm_sim.atomic import atomic_path, output_folder
 from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion, save_motion_npz
 
 GENERATOR_VERSION = 1
 SAMPLE_RATE_HZ = 16000
@@ -84,29 +83,9 @@ class Listener:
 
 # --- deterministic files ------------------------------------------------------------------------
 
-def save_npz_deterministic(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
-    """`np.savez_compressed` without the zip entries' timestamps: same arrays, same bytes."""
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for key, value in arrays.items():
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            with zf.open(info, "w") as f:
-                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
-    with atomic_path(path) as tmp:
-        Path(tmp).write_bytes(buffer.getvalue())
-
-
 def save_json(path: str | Path, obj: dict) -> None:
     with atomic_path(path) as tmp:
         Path(tmp).write_text(json.dumps(obj, indent=2) + "\n")
-
-
-def motion_arrays(blendshapes: np.ndarray, head: np.ndarray, fps: float) -> dict[str, np.ndarray]:
-    """The robot-preset face-motion `.npz` arrays of realm_sim.motion (blendshapes, head, fps, names)."""
-    return {"blendshapes": blendshapes.astype(np.float32), "head": head.astype(np.float32),
-            "fps": np.float64(fps), "names": np.array(constants.ARKIT_BLENDSHAPES)}
 
 
 # --- identities ---------------------------------------------------------------------------------
@@ -469,8 +448,8 @@ def generate_clip(config: SynthConfig, index: int, speaker: Speaker, listener: L
 def write_clip(folder: Path, clip: dict, config: SynthConfig) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     audio.save_wav(folder / "speaker.wav", clip["samples"], config.sample_rate_hz)
-    save_npz_deterministic(folder / "speaker.npz", motion_arrays(*clip["speaker"], config.fps))
-    save_npz_deterministic(folder / "listener.npz", motion_arrays(*clip["listener"], config.fps))
+    save_motion_npz(folder / "speaker.npz", FaceMotion(*clip["speaker"], config.fps))
+    save_motion_npz(folder / "listener.npz", FaceMotion(*clip["listener"], config.fps))
     save_json(folder / "truth.json", clip["truth"])
 
 

@@ -18,10 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from realm_sim import constants, runlog
-from realm_sim.atomic import output_folder
+from realm_sim.atomic import load_npz, output_folder
 from realm_sim.errors import InputError
 from realm_sim.spec import load_spec
 
@@ -60,13 +58,7 @@ def is_command_file(path: Path) -> bool:
     """Whether `path` is a channel-space command stream (an .npz holding a `commands` array)."""
     if path.suffix.lower() != ".npz":
         return False
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return "commands" in data.files
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except Exception as err:  # zipfile / value errors of a corrupt file
-        raise InputError(f"{path}: not a readable .npz file ({err})") from None
+    return "commands" in load_npz(path)
 
 
 def run(args: argparse.Namespace) -> int:
