@@ -396,8 +396,9 @@ def _motion_metrics(motion, grounded, result, summary, spec, groups) -> dict:
         idx = [spec.index(c) for c in chans]
         rows = [summary["channels"][c] for c in chans]
         lags = [r["lag_ms"] for r in rows if r["lag_ms"] is not None]
-        tracking_lags = [1e3 * runlog.lag_s(grounded.target[:, j], result.achieved[:, j], result.servo_hz)
-                         for j in idx if np.ptp(grounded.target[:, j]) >= runlog.MOVING_FRACTION * span[j]]
+        lag_each_s = [runlog.lag_s(grounded.target[:, j], result.achieved[:, j], result.servo_hz)
+                      for j in idx if np.ptp(grounded.target[:, j]) >= runlog.MOVING_FRACTION * span[j]]
+        tracking_lags = [1e3 * lag for lag in lag_each_s if lag is not None]  # None: no positive correlation
         forces = [r["peak_force_ratio"] for r in rows if r["peak_force_ratio"] is not None]
         out[group] = {
             "ticks": result.ticks,
@@ -520,6 +521,7 @@ def probe_fidelity(spec: ChannelSpec, rules=None, twin=None) -> dict:
         phase_lag_s = np.arctan2(-c, b) / (2 * np.pi) * period_s
         coarse_s = runlog.lag_s(spec[NOD_CHANNEL].q0 + nod_pitch_rad(result.time_s), result.achieved[:, j],
                                 result.servo_hz, max_lag_s=period_s)
+        coarse_s = phase_lag_s if coarse_s is None else coarse_s  # None: the head never moved
         lag_s = phase_lag_s + period_s * np.round((coarse_s - phase_lag_s) / period_s)
         out["nod_amplitude"] = float(np.hypot(b, c) / NOD_AMPLITUDE_RAD)
         out["nod_lag_ms"] = float(1e3 * lag_s)
