@@ -2,22 +2,22 @@
 # Motions: runs/tune_example_data/train/clip_0000/listener.npz, runs/tune_example_data/train/clip_0001/listener.npz.
 # Per group, the knee of the Pareto front of tracking rmse against achieved jerk among settings that
 # pass the fidelity checks (docs/tuning.md); recommendation.json holds the numbers.
-# eyelids: limits ×1, kp ×0.5: knee of the rmse-jerk front (5 of 15 feasible settings on it); tracking
-#     rmse 2.19% of span (+1%), jerk 1000 span/s^3 (-38%), peak force 0.28 of forcerange; blink probe
-#     keeps 92% of the lid travel
-# gaze: limits ×0.75, kp ×0.5: knee of the rmse-jerk front (4 of 15 feasible settings on it); tracking
-#     rmse 0.63% of span (+30%), jerk 385 span/s^3 (-42%), peak force 0.06 of forcerange
-# head: limits ×2, kp ×1: knee of the rmse-jerk front (3 of 5 feasible settings on it); tracking rmse
-#     0.33% of span (-45%), jerk 77 span/s^3 (+37%), peak force 0.15 of forcerange; nod probe keeps
-#     96% of the amplitude at 27 ms lag
-# jaw: limits ×0.5, kp ×1: knee of the rmse-jerk front (5 of 15 feasible settings on it); tracking
-#     rmse 0.23% of span (-0%), jerk 45 span/s^3 (-9%), peak force 0.05 of forcerange
-# brows: limits ×0.75, kp ×0.5: knee of the rmse-jerk front (5 of 15 feasible settings on it);
-#     tracking rmse 0.94% of span (+41%), jerk 187 span/s^3 (-48%), peak force 0.01 of forcerange
-# lips: limits ×0.5, kp ×1: knee of the rmse-jerk front (3 of 15 feasible settings on it); tracking
-#     rmse 0.23% of span (-0%), jerk 51 span/s^3 (-4%), peak force 0.00 of forcerange
+# eyelids: kept the current values: knee of the rmse-jerk front (11 of 15 feasible settings on it);
+#     tracking rmse 1.69% of span, jerk 1543 span/s^3, peak force 0.35 of forcerange; blink probe
+#     keeps 99% of the lid travel
+# gaze: kept the current values: knee of the rmse-jerk front (11 of 15 feasible settings on it);
+#     tracking rmse 0.72% of span, jerk 556 span/s^3, peak force 0.09 of forcerange
+# head: limits ×2, kp ×1: knee of the rmse-jerk front (5 of 6 feasible settings on it); tracking rmse
+#     0.47% of span (-24%), jerk 71 span/s^3 (+34%), peak force 0.15 of forcerange; nod probe keeps
+#     96% of the amplitude at 33 ms lag
+# jaw: limits ×0.5, kp ×1: knee of the rmse-jerk front (10 of 15 feasible settings on it); tracking
+#     rmse 0.23% of span (-0%), jerk 42 span/s^3 (-7%), peak force 0.05 of forcerange
+# brows: kept the current values: knee of the rmse-jerk front (11 of 15 feasible settings on it);
+#     tracking rmse 0.94% of span, jerk 386 span/s^3, peak force 0.01 of forcerange
+# lips: limits ×0.5, kp ×1: knee of the rmse-jerk front (5 of 15 feasible settings on it); tracking
+#     rmse 0.23% of span (-0%), jerk 50 span/s^3 (-4%), peak force 0.00 of forcerange
 # nose: kept the current values: the motions do not move this group's channels
-# Validation of this whole spec: blink travel 92%, nod amplitude 96%, nod lag 27 ms, passed; 0 violations.
+# Validation of this whole spec: blink travel 99%, nod amplitude 96%, nod lag 33 ms, passed; 0 violations.
 timing:
   fps: 30
   servo_hz: 300
@@ -56,57 +56,53 @@ channels:
   q_min: 0.0
   q_max: 1.0
   q0: 0.5
-  v_max: 5.0775
-  a_max: 110.25
-  j_max: 2385.0
+  v_max: 6.77
+  a_max: 147.0
+  j_max: 3180.0
   actuators:
   - brow_inner_left
   joint:
     scale: 0.012
     offset: -0.006
-  kp: 562.5
 - name: brow_inner_right
   unit: normalized
   q_min: 0.0
   q_max: 1.0
   q0: 0.5
-  v_max: 5.0775
-  a_max: 110.25
-  j_max: 2385.0
+  v_max: 6.77
+  a_max: 147.0
+  j_max: 3180.0
   actuators:
   - brow_inner_right
   joint:
     scale: 0.012
     offset: -0.006
-  kp: 562.5
 - name: brow_outer_left
   unit: normalized
   q_min: 0.0
   q_max: 1.0
   q0: 0.5
-  v_max: 5.0775
-  a_max: 110.25
-  j_max: 2385.0
+  v_max: 6.77
+  a_max: 147.0
+  j_max: 3180.0
   actuators:
   - brow_outer_left
   joint:
     scale: 0.012
     offset: -0.006
-  kp: 562.5
 - name: brow_outer_right
   unit: normalized
   q_min: 0.0
   q_max: 1.0
   q0: 0.5
-  v_max: 5.0775
-  a_max: 110.25
-  j_max: 2385.0
+  v_max: 6.77
+  a_max: 147.0
+  j_max: 3180.0
   actuators:
   - brow_outer_right
   joint:
     scale: 0.012
     offset: -0.006
-  kp: 562.5
 - name: eyelid_upper_left
   unit: normalized
   q_min: -1.0
@@ -120,7 +116,6 @@ channels:
   joint:
     scale: 0.55
     offset: -0.55
-  kp: 0.4
 - name: eyelid_upper_right
   unit: normalized
   q_min: -1.0
@@ -134,7 +129,6 @@ channels:
   joint:
     scale: 0.55
     offset: -0.55
-  kp: 0.4
 - name: eyelid_lower_left
   unit: normalized
   q_min: -1.0
@@ -148,7 +142,6 @@ channels:
   joint:
     scale: 0.25
     offset: 0.0
-  kp: 0.4
 - name: eyelid_lower_right
   unit: normalized
   q_min: -1.0
@@ -162,45 +155,42 @@ channels:
   joint:
     scale: 0.25
     offset: 0.0
-  kp: 0.4
 - name: gaze_pitch
   unit: rad
   q_min: -1.1
   q_max: 1.1
   q0: 0.0
-  v_max: 11.175
-  a_max: 242.25
-  j_max: 5242.5
+  v_max: 14.9
+  a_max: 323.0
+  j_max: 6990.0
   actuators:
   - eye_left_pitch
   - eye_right_pitch
   joint:
     scale: 0.45
     offset: 0.0
-  kp: 0.4
 - name: gaze_yaw
   unit: rad
   q_min: -2.3
   q_max: 2.3
   q0: 0.0
-  v_max: 23.325000000000003
-  a_max: 506.25
-  j_max: 10950.0
+  v_max: 31.1
+  a_max: 675.0
+  j_max: 14600.0
   actuators:
   - eye_left_yaw
   - eye_right_yaw
   joint:
     scale: 0.3
     offset: 0.0
-  kp: 0.4
 - name: head_pitch
   unit: rad
   q_min: -0.5
   q_max: 0.3
   q0: 0.0
-  v_max: 4.72
-  a_max: 59.2
-  j_max: 744.0
+  v_max: 5.66
+  a_max: 71.0
+  j_max: 894.0
   actuators:
   - neck_pitch
   joint:
@@ -212,9 +202,9 @@ channels:
   q_min: -0.5
   q_max: 0.5
   q0: 0.0
-  v_max: 4.72
-  a_max: 59.2
-  j_max: 744.0
+  v_max: 5.66
+  a_max: 71.0
+  j_max: 894.0
   actuators:
   - neck_yaw
   joint:
@@ -226,9 +216,9 @@ channels:
   q_min: -0.3
   q_max: 0.3
   q0: 0.0
-  v_max: 4.72
-  a_max: 59.2
-  j_max: 744.0
+  v_max: 5.66
+  a_max: 71.0
+  j_max: 894.0
   actuators:
   - neck_roll
   joint:
