@@ -104,7 +104,10 @@ class Limiter:
         self._input, self._output = InputParameter(n), OutputParameter(n)
         self._input.synchronization = Synchronization.No
         self._plan = Trajectory(n)  # the frame's plan
-        self._one, self._one_input, self._one_plan = Ruckig(1, self.dt_s), InputParameter(1), Trajectory(1)
+        self._one, self._one_plan = Ruckig(1, self.dt_s), Trajectory(1)  # one channel alone
+        self._one_inputs = [InputParameter(1) for _ in range(n)]
+        for k, one in enumerate(self._one_inputs):
+            one.max_velocity, one.max_acceleration, one.max_jerk = [self.v_max[k]], [self.a_max[k]], [self.j_max[k]]
         self._input.max_velocity = self.v_max.tolist()
         self._input.max_acceleration = self.a_max.tolist()
         self._input.max_jerk = self.j_max.tolist()
@@ -167,10 +170,14 @@ class Limiter:
 
         The target runs along the segment from the previous frame's end (or `start`'s state) to this state."""
         *end, saturated = self.frame_states(position, velocity, acceleration)
+        return (*self._play(end), saturated)
+
+    def _play(self, end) -> tuple[np.ndarray, np.ndarray]:
+        """One frame toward an already clamped and safe end state -> (commands, targets)."""
         segment = _Segment(*self._state, *end, self.frame_s)
-        self._state = end
+        self._state = list(end)
         targets = np.clip(segment.position(np.arange(self.ticks_per_frame) * self.dt_s), self.q_min, self.q_max)
-        return self.guard(self.run_frame(segment)), targets, saturated
+        return self.guard(self.run_frame(segment)), targets
 
     def _steer(self, position, velocity, acceleration, duration_s: float) -> None:
         """Set Ruckig's target: channels that can reach it within `duration_s` arrive exactly then, the others
@@ -190,16 +197,26 @@ class Limiter:
         t = duration_s
         moving = np.abs(v) * t + 0.5 * np.abs(a) * t * t > _MOVING * (self.q_max - self.q_min)
         early = moving & (np.asarray(self._plan.independent_min_durations) <= t)
-        # a channel joins only if it can arrive exactly at t on its own (a profile of that duration exists), so
-        # that no channel stretches the synchronised ones
-        early &= [bool(e) and self._single_duration_s(k, (p[k], v[k], a[k]), t) <= t * (1 + 1e-9)
-                  for k, e in enumerate(early)]
-        if early.any():
-            inp.per_dof_synchronization = [Synchronization.Time if e else Synchronization.No for e in early]
-            inp.minimum_duration = t
+        if not early.any() or self._synchronised(early, p, v, a, t):
+            return
+        # a channel with no profile of exactly duration t stretched the group: synchronise only the channels
+        # that can arrive exactly at t on their own
+        exact = early & [bool(e) and self._single_duration_s(k, (p[k], v[k], a[k]), t) <= t * (1 + 1e-9)
+                         for k, e in enumerate(early)]
+        # the others arrive early and Ruckig extrapolates them: with no acceleration, so that their velocity
+        # stays within v_max
+        a = np.where(early & ~exact, 0.0, a)
+        if not (exact.any() and self._synchronised(exact, p, v, a, t)):
+            inp.per_dof_synchronization, inp.minimum_duration = None, None
             if not self._plans(p, v, a):
-                inp.per_dof_synchronization, inp.minimum_duration = None, None
-                self._plans(p, v, a)
+                self._hold_unplannable(p, v, a)
+
+    def _synchronised(self, channels, p, v, a, t: float) -> bool:
+        """Plan with `channels` time-synchronised to a duration of t; whether the plan really takes t."""
+        inp = self._input
+        inp.per_dof_synchronization = [Synchronization.Time if c else Synchronization.No for c in channels]
+        inp.minimum_duration = t
+        return self._plans(p, v, a) and self._plan.duration <= t * (1 + 1e-9)
 
     def _plans(self, p, v, a) -> bool:
         """Set the target state; whether Ruckig can plan to it from the current state (plan in `_plan`)."""
@@ -226,11 +243,10 @@ class Limiter:
     def _single_duration_s(self, k: int, target, minimum_s: float | None = None) -> float:
         """Duration of channel k's plan alone from its current state to `target` (p, v, a), at least
         `minimum_s` when given; inf where Ruckig cannot plan it."""
-        one, inp = self._one_input, self._input
+        one, inp = self._one_inputs[k], self._input
         one.current_position = [inp.current_position[k]]
         one.current_velocity = [inp.current_velocity[k]]
         one.current_acceleration = [inp.current_acceleration[k]]
-        one.max_velocity, one.max_acceleration, one.max_jerk = [self.v_max[k]], [self.a_max[k]], [self.j_max[k]]
         one.target_position, one.target_velocity, one.target_acceleration = ([float(x)] for x in target)
         one.minimum_duration = minimum_s
         try:
@@ -308,12 +324,11 @@ def limit(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, 
     t = limiter.frame_s
     last = (position[-1] + velocity[-1] * t + 0.5 * acceleration[-1] * t * t,
             velocity[-1] + acceleration[-1] * t, acceleration[-1])
-    saturated = np.array([limiter.start(position[0], velocity[0], acceleration[0])] +
-                         [clamp(p, v, a, limiter.q_min, limiter.q_max)[3]
-                          for p, v, a in zip(position[1:], velocity[1:], acceleration[1:])])
-    ends = list(zip(position[1:], velocity[1:], acceleration[1:])) + [last]
-    commands, targets, _ = zip(*(limiter.push(*end) for end in ends))
-    return np.concatenate(commands), np.concatenate(targets), saturated, limiter.guard_count
+    p, v, a, saturated = limiter.frame_states(np.vstack([position, last[0]]), np.vstack([velocity, last[1]]),
+                                              np.vstack([acceleration, last[2]]))  # all frames at once
+    limiter.start(position[0], velocity[0], acceleration[0])
+    commands, targets = zip(*(limiter._play(end) for end in zip(p[1:], v[1:], a[1:])))
+    return np.concatenate(commands), np.concatenate(targets), saturated[:-1], limiter.guard_count
 
 
 class _Segment:
