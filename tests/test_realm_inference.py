@@ -169,7 +169,8 @@ def test_default_checkpoint_beats_the_mean_listener(default_checkpoint_run):
 
 
 @pytest.mark.xfail(strict=True, reason="known gap (docs/BENCHMARKS.md, REALM): the default checkpoint's "
-                   "rollouts settle and under-express; its expression variance is far below the ground truth's")
+                   "expression variance is about 1% of the ground truth's: its L1-trained coarse rollout does "
+                   "not react to the speaker's cues and the refinement adds almost no blinks or gaze shifts")
 def test_default_checkpoint_expression_variance_within_25_percent(default_checkpoint_run):
     _, pred, _, gt = default_checkpoint_run
     var_p, var_g = metrics.temporal_variance(pred), metrics.temporal_variance(gt)

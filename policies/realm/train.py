@@ -42,8 +42,8 @@ class TrainConfig:
     """Training settings; `model` overrides RealmConfig fields (dimensions always come from the data)."""
 
     model: dict = field(default_factory=dict)
-    segment_windows: int = 2  # K windows rolled out per sample
-    stride_frames: int = 8  # between segment starts within a clip
+    segment_windows: int = 4  # K windows rolled out per sample, each on the previous one's output
+    stride_frames: int = 16  # between segment starts within a clip
     batch_size: int = 32  # global batch (split over processes)
     stage1_epochs: int = 20
     stage1_lr: float = 1e-3
@@ -54,7 +54,7 @@ class TrainConfig:
     lambda_velocity: float = 1.0
     lambda_boundary: float = 5.0
     lambda_adversarial: float = 0.5
-    seed_history_prob: float = 0.25  # history = its last frame repeated, as at a clip's start
+    seed_history_prob: float = 0.5  # history = its last frame repeated, as at a clip's start
     val_fraction: float = 0.1  # of train clips, when the data set has no "val" split
     seed: int = 0
 
@@ -263,7 +263,9 @@ class Trainer:
         audio = self.norm.audio(audio.to(self.device)).reshape(audio.shape[0], k, w, -1)
         motion = motion.to(self.device)
         history = self.norm.motion(motion[:, :w])
-        if train and self.config.seed_history_prob > 0:
+        if not train:  # validation rolls out from one frame, as `generate` does from a clip's first frame
+            history = history[:, -1:].expand_as(history)
+        elif self.config.seed_history_prob > 0:
             seeded = torch.rand(history.shape[0], 1, 1, device=self.device) < self.config.seed_history_prob
             history = torch.where(seeded, history[:, -1:].expand_as(history), history)
         return audio, history, motion[:, w:], motion[:, w - 1:w]
@@ -305,8 +307,13 @@ class Trainer:
                 noise = torch.randn(b * c.segment_windows, w, cfg.refine_channels, device=self.device)
                 delta = net(coarse[..., :d_x].reshape(-1, w, d_x), speaker.reshape(-1, w, cfg.width), noise)
                 fake = (coarse[..., :d_x].reshape(-1, w, d_x) + delta).reshape(b, -1, d_x)  # normalised units
-                real = self.norm.motion(target)[..., :d_x]
-                scores = disc(torch.cat([real, fake.detach()]))
+                x_units = fake * self.norm.motion_std[:d_x] + self.norm.motion_mean[:d_x]
+                # The discriminator sees data units over one scale for the whole block: per-channel z-scores
+                # would magnify the residual of near-constant channels (std at its 1e-3 floor) a thousandfold
+                # and hand the discriminator a trivial tell there instead of blinks, gaze and smiles.
+                mean, scale = self.norm.motion_mean[:d_x], self.norm.motion_std[:d_x].pow(2).mean().sqrt()
+                real = (target[..., :d_x] - mean) / scale
+                scores = disc(torch.cat([real, (x_units.detach() - mean) / scale]))
                 loss_d = 0.5 * (scores[:b] - 1).pow(2).mean() + 0.5 * scores[b:].pow(2).mean()
                 self.opt_d.zero_grad(set_to_none=True)
                 loss_d.backward()
@@ -314,10 +321,9 @@ class Trainer:
                 self.sched_d.step()
                 for p in self.disc.parameters():
                     p.requires_grad_(False)
-                adv = (self.disc(fake) - 1).pow(2).mean()
+                adv = (self.disc((x_units - mean) / scale) - 1).pow(2).mean()
                 for p in self.disc.parameters():
                     p.requires_grad_(True)
-                x_units = fake * self.norm.motion_std[:d_x] + self.norm.motion_mean[:d_x]
                 rec = (x_units - target[..., :d_x]).abs().sum(-1).mean()
                 loss = rec + c.lambda_adversarial * adv
                 terms = {"train_l1": rec.item(), "train_adversarial": adv.item(), "train_discriminator": loss_d.item()}
