@@ -24,7 +24,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from realm_sim import metrics, synth  # noqa: E402
+from realm_sim import constants, metrics, synth  # noqa: E402
 from realm_sim.atomic import atomic_path  # noqa: E402
 from realm_sim.datasets import open_dataset  # noqa: E402
 from policies.realm import RealmPolicy  # noqa: E402
@@ -60,7 +60,7 @@ def evaluate(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -
 def diagnose(policy: RealmPolicy, dataset, split: str = "test") -> dict:
     """Expression variance of the coarse pathway alone: rolled out on its own output (as `generate`), and fed
     the ground truth's previous window as history ("teacher-forced", which inference never has)."""
-    model, w = policy.model, policy.cfg.window
+    model, w, d_x = policy.model, policy.cfg.window, policy.cfg.expression_dim
     rollout, forced, gt = [], [], []
     for clip in dataset.clips(split):
         m = clip.listener_motion
@@ -79,9 +79,38 @@ def diagnose(policy: RealmPolicy, dataset, split: str = "test") -> dict:
         rollout.append(policy.to_motion(torch.cat(own)[:t], None).expression)
         forced.append(policy.to_motion(torch.cat(fed)[:t], None).expression)
         gt.append(np.asarray(m.expression))
+    per_channel = np.mean([np.var(g, axis=0) for g in gt], axis=0)
+    share = lambda prefix: float(per_channel[[i for i, n in enumerate(constants.ARKIT_BLENDSHAPES)  # noqa: E731
+                                             if n.startswith(prefix)]].sum() / per_channel.sum())
     return {"coarse_rollout_var_exp": metrics.temporal_variance(rollout),
             "coarse_teacher_forced_var_exp": metrics.temporal_variance(forced),
-            "coarse_rollout_l1_exp": metrics.l1(rollout, gt)}
+            "coarse_rollout_l1_exp": metrics.l1(rollout, gt),
+            "coarse_rollout_fid_dfm_exp": metrics.fid_delta_fm(rollout, gt)[0],
+            "expression_channels_at_std_floor": int((policy.norm.motion_std[:d_x] <= 1.001e-3).sum()),
+            "gt_var_share_eye_blink": share("eyeBlink"), "gt_var_share_eye_look": share("eyeLook")}
+
+
+def reaction_response(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> dict:
+    """Mean rise of the reacting channel 0.5 s after each true reaction's onset (synth truth), model vs truth:
+    browInnerUp for brow raises, mouthSmileLeft for smiles, head pitch dip (rad, positive) for nods."""
+    channel = {"brow_raise": ("expression", constants.ARKIT_BLENDSHAPES.index("browInnerUp"), 1.0),
+               "smile": ("expression", constants.ARKIT_BLENDSHAPES.index("mouthSmileLeft"), 1.0),
+               "nod": ("pose", 0, -1.0)}
+    rises: dict[str, list[tuple[float, float]]] = {}
+    for i, clip in enumerate(dataset.clips(split)):
+        m = clip.listener_motion
+        truth = json.loads((Path(clip.audio_path).parent / "truth.json").read_text())
+        pred = policy.generate(clip.speaker_features, clip.fps, history=type(m)(m.expression[:1], m.pose[:1], m.fps,
+                                                                                m.names), seed=seed + i)
+        for r in truth["reactions"]:
+            block, ch, sign = channel[r["type"]]
+            f0, f1 = r["frame"] - 1, r["frame"] + int(round(0.5 * clip.fps)) - 1
+            if f0 < 0 or f1 >= m.frames:
+                continue
+            p, g = (sign * getattr(x, block)[f0:f1 + 1, ch] for x in (pred, m))
+            rises.setdefault(r["type"], []).append((float((p - p[0]).max()), float((g - g[0]).max())))
+    return {kind: {"reactions": len(v), "model": float(np.mean([a for a, _ in v])),
+                   "ground_truth": float(np.mean([b for _, b in v]))} for kind, v in sorted(rises.items())}
 
 
 def main() -> int:
@@ -94,7 +123,8 @@ def main() -> int:
     parser.add_argument("--asset", default=str(ROOT / "assets" / "realm_robot.pt"))
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run in --work")
     parser.add_argument("--evaluate-only", action="store_true",
-                        help="re-evaluate --asset on the benchmark in --work and update the results file")
+                        help="re-evaluate --asset on the benchmark in --work and update --results")
+    parser.add_argument("--results", default=str(ROOT / "experiments" / "results" / "default_checkpoint.json"))
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     work = Path(args.work)
@@ -105,11 +135,13 @@ def main() -> int:
                                                  duration_s=tuple(args.duration_s)), data_dir)
     dataset = open_dataset(data_dir)
     data_s = time.perf_counter() - start
-    out = ROOT / "experiments" / "results" / "default_checkpoint.json"
+    out = Path(args.results)
     if args.evaluate_only:
         policy = RealmPolicy.load(args.asset)
-        result = {**json.loads(out.read_text()), **evaluate(policy, dataset, "test", seed=args.seed),
-                  "diagnosis": diagnose(policy, dataset, "test")}
+        result = {**(json.loads(out.read_text()) if out.is_file() else {}),
+                  **evaluate(policy, dataset, "test", seed=args.seed),
+                  "diagnosis": diagnose(policy, dataset, "test"),
+                  "reaction_response": reaction_response(policy, dataset, "test", seed=args.seed)}
         with atomic_path(out) as tmp:
             tmp.write_text(json.dumps(result, indent=2))
         print(json.dumps(result, indent=2))
@@ -123,6 +155,7 @@ def main() -> int:
     policy = RealmPolicy.load(args.asset)
     result = evaluate(policy, dataset, "test", seed=args.seed)
     result["diagnosis"] = diagnose(policy, dataset, "test")
+    result["reaction_response"] = reaction_response(policy, dataset, "test", seed=args.seed)
     result.update({"data_seconds": round(data_s, 1), "train_seconds": round(train_s, 1),
                    "threads": args.threads, "train_segments": len(trainer.train_data), "benchmark_clips": args.clips,
                    "duration_s": list(args.duration_s), "training": DEFAULT_TRAINING,
