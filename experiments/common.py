@@ -73,7 +73,7 @@ FULL = Scale(
                  "stage1_epochs": 6, "stage2_epochs": 3, "batch_size": 32, "stride_frames": 16},
     regressor={"epochs": 8, "hidden": 64, "window_frames": 128, "stride_frames": 32},
     seeds=(0, 1, 2), sweep_clips=12, render_seconds=15.0, render_size=(96, 72),
-    note="scaled down to fit a 2-core CPU shared with other jobs (load 6-12 while this ran): 18 synthetic "
+    note="scaled down to fit a 2-core CPU shared with other jobs: 18 synthetic "
          "clips of 15-25 s (about 6 minutes; two thirds train), REALM at half the paper's width (64; layer "
          "counts as the paper) trained 6 stage-I + 3 stage-II epochs (batch 32) instead of 120 + 80 epochs "
          "(batch 512) on a GPU; the GRU regressor 8 epochs. Expect under-trained models.")

@@ -5,8 +5,8 @@ Usage:
     realm-sim play motion.npz --out runs/clip1 --video
 
 Each command module has a docstring (its first line is the help text, the rest its usage),
-`add_arguments(parser)` and `run(args) -> int`. An `InputError` becomes a one-line message on
-stderr and exit code 2.
+`add_arguments(parser)` and `run(args) -> int`. An `InputError` (or an OSError, e.g. an output
+that cannot be written) becomes a one-line message on stderr and exit code 2.
 """
 
 from __future__ import annotations
@@ -52,9 +52,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except InputError as err:
+    except (InputError, OSError) as err:  # bad input, or an output the user named that cannot be written
         print(f"realm-sim {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"realm-sim {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

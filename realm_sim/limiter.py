@@ -65,12 +65,14 @@ def braking_distance(speed: np.ndarray, a_max: np.ndarray, j_max: np.ndarray) ->
 
 def stopping_distance(velocity: np.ndarray, acceleration: np.ndarray, a_max: np.ndarray,
                       j_max: np.ndarray) -> np.ndarray:
-    """Signed distance (an upper bound) a jerk-limited stop from (velocity, acceleration) travels."""
+    """Signed distance (an upper bound) a jerk-limited stop from (velocity, acceleration) travels; at zero
+    velocity, the way the acceleration is pushing."""
     v, a = np.asarray(velocity, float), np.asarray(acceleration, float)
-    pushing = np.where(a * v > 0, np.abs(a), 0.0)  # acceleration still speeding the motion up
+    direction = np.where(v != 0, np.sign(v), np.sign(a))
+    pushing = np.where(a * direction > 0, np.abs(a), 0.0)  # acceleration still speeding the motion up
     t1 = pushing / j_max
     ramp = np.abs(v) * t1 + pushing * t1 ** 2 / 2
-    return np.sign(v) * (ramp + braking_distance(np.abs(v) + pushing ** 2 / (2 * j_max), a_max, j_max))
+    return direction * (ramp + braking_distance(np.abs(v) + pushing ** 2 / (2 * j_max), a_max, j_max))
 
 
 def braking_velocity(distance: np.ndarray, a_max: np.ndarray, j_max: np.ndarray) -> np.ndarray:
@@ -350,12 +352,3 @@ class _Segment:
         """Positions at times t_s (shape K) -> K x C."""
         t = np.asarray(t_s, float)[:, None]
         return sum(self.c[i] * t ** i for i in range(6))
-
-    def state(self, t_s):
-        """(position, velocity, acceleration) at time t_s (scalar or per channel)."""
-        t = np.asarray(t_s, float)
-        c = self.c
-        p = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
-        v = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
-        a = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
-        return p, v, a

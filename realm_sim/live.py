@@ -20,7 +20,7 @@ back, and the frame, when it comes, is dropped (the schedule never slips, so the
 stays a fixed delay behind the speech). Dropped frames still go through the smoother and calibration,
 so that the filters see every frame. A servo tick run late (the loop was busy) is counted apart.
 
-End of input: the stream is padded with W + 1 frames of silence, paced like audio, so that every
+End of input: the stream is padded with silence to (T + W) / fps (at most W frames), paced like audio, so that every
 frame of the clip (T = floor(duration x fps)) is released and played on schedule. An input that
 delivers nothing for `stall_timeout_s` ends the run where it is (the frames not yet produced are
 not played); Ctrl-C ends it the same way. Either way the run folder is written.
@@ -364,10 +364,11 @@ class LiveConfig:
     seed: int = 0
 
     def check(self) -> None:
-        for name in ("margin_s", "stall_timeout_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"{name.removesuffix('_s').replace('_', ' ')}: must be >= 0 s, got {value}")
+        if not (math.isfinite(self.margin_s) and self.margin_s >= 0):
+            raise InputError(f"margin: must be >= 0 s, got {self.margin_s}")
+        if not (math.isfinite(self.stall_timeout_s) and self.stall_timeout_s > self.chunk_s):
+            raise InputError(f"stall timeout: must be longer than one chunk ({self.chunk_s:g} s), "
+                             f"got {self.stall_timeout_s}")
 
 
 @dataclass
@@ -417,10 +418,11 @@ def run_live(policy, source, spec: ChannelSpec, clock, config: LiveConfig | None
     rules = rules if rules is not None else retarget.load_rules(channels=spec.names)
     stream = RealmStream(policy, source.sample_rate_hz, seed=config.seed)
     window = policy.cfg.window
-    neutral = config.neutral_frames or calibration.default_neutral_frames(fps)
+    neutral = (config.neutral_frames if config.neutral_frames is not None
+               else calibration.default_neutral_frames(fps))
     reference = calibration.OnlineReference(neutral)
     smoother, limiter, twin = CausalSavgol(fps), Limiter(spec, fps), Twin(spec)
-    q0, q_min, q_max = spec.vector("q0"), spec.vector("q_min"), spec.vector("q_max")
+    q0 = spec.vector("q0")
     tpf, steps = limiter.ticks_per_frame, spec.timing.steps_per_tick
     dt = 1.0 / spec.timing.servo_hz
     delay_s = stream.latency_s + config.margin_s
