@@ -1,4 +1,4 @@
-"""The `realm-sim` command line: one sub-command per module in `realm_sim/commands/`.
+"""realm-sim: the Ameca face-and-neck twin driven by REALM; one sub-command per module in realm_sim/commands/.
 
 Usage:
     realm-sim --help
