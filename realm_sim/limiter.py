@@ -5,10 +5,10 @@ The target between two frames is the quintic Hermite segment that joins their sm
 tick, the tracking log's `target`). During a frame Ruckig is steered to the segment's end, so the
 command passes through each frame's state when the motion does. Ruckig extrapolates a reached target
 with its velocity and acceleration, so a channel with loose limits that arrived early would run ahead
-of the motion and have to turn back: channels that can reach the frame's end in time are
-time-synchronised to arrive exactly then (each only if it can alone, so none stretches the others),
-the rest go as fast as their limits allow, unsynchronised, so a slow channel never slows a blink.
-Carrying velocity and acceleration matters: without them a jerk-limited, time-optimal planner
+of the motion and have to turn back: such a channel gets a one-channel plan with a minimum duration of
+one frame, so it arrives exactly at the frame's end (Ruckig's time synchronisation would stretch it to
+the slowest channel instead); the rest share one unsynchronised plan, so a slow channel never slows a
+blink. Carrying velocity and acceleration matters: without them a jerk-limited, time-optimal planner
 overshoots a moving target (docs/grounding.md).
 
 `Limiter` is the streaming form: `push(position, velocity, acceleration)` takes the state the target
@@ -33,7 +33,7 @@ Ruckig results other than Working/Finished raise `InputError`.
 from __future__ import annotations
 
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
+from ruckig import InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 
 from realm_sim.errors import InputError
 from realm_sim.spec import ChannelSpec
@@ -84,7 +84,7 @@ def braking_velocity(distance: np.ndarray, a_max: np.ndarray, j_max: np.ndarray)
 
 
 class Limiter:
-    """Per-channel jerk-limited tracking of frame targets at the servo rate (one 21-DoF Ruckig)."""
+    """Per-channel jerk-limited tracking of frame targets at the servo rate (Ruckig, no synchronisation)."""
 
     def __init__(self, spec: ChannelSpec, fps: float, initial: np.ndarray | None = None):
         self.spec = spec
@@ -103,11 +103,13 @@ class Limiter:
         self.frame_s, self.dt_s = 1.0 / self.fps, 1.0 / spec.timing.servo_hz
         n = len(spec)
         self._ruckig = Ruckig(n, self.dt_s)
-        self._input, self._output = InputParameter(n), OutputParameter(n)
+        self._input = InputParameter(n)
         self._input.synchronization = Synchronization.No
         self._plan = Trajectory(n)  # the frame's plan
-        self._one, self._one_plan = Ruckig(1, self.dt_s), Trajectory(1)  # one channel alone
-        self._one_inputs = [InputParameter(1) for _ in range(n)]
+        self._one = Ruckig(1, self.dt_s)  # one channel alone: its inputs and latest plan
+        self._one_inputs, self._one_plans = [InputParameter(1) for _ in range(n)], [Trajectory(1) for _ in range(n)]
+        self._alone: list[int] = []  # channels on their own plan this frame (`_steer`)
+        self._scratch_plan = Trajectory(1)
         for k, one in enumerate(self._one_inputs):
             one.max_velocity, one.max_acceleration, one.max_jerk = [self.v_max[k]], [self.a_max[k]], [self.j_max[k]]
         self._input.max_velocity = self.v_max.tolist()
@@ -182,43 +184,30 @@ class Limiter:
         return self.guard(self.run_frame(segment)), targets
 
     def _steer(self, position, velocity, acceleration, duration_s: float) -> None:
-        """Set Ruckig's target: channels that can reach it within `duration_s` arrive exactly then, the others
-        as fast as their limits allow.
+        """Plan the frame: channels that can reach the target within `duration_s` arrive exactly then, each on a
+        plan of its own; the others share one unsynchronised 21-channel plan, as fast as their limits allow.
 
         Ruckig extrapolates a reached target with its velocity and acceleration, so a channel with loose
-        limits that arrived early would run ahead of the motion (and have to come back). Time
-        synchronisation with a minimum duration makes those channels arrive on time; a channel that
-        needs longer is left unsynchronised, so a slow channel never slows a fast one. A target that
-        barely moves is left unsynchronised too: it is held, so arriving early is harmless, and a
-        synchronised channel at rest could be sent on a needless excursion."""
+        limits that arrived early would run ahead of the motion (and have to come back). Ruckig's time
+        synchronisation cannot help: it stretches the synchronised channels to the slowest channel of the
+        whole plan. So an early channel gets a one-channel plan with a minimum duration of one frame; where no
+        profile of exactly that duration exists, it stays in the shared plan without its target
+        acceleration, so that the extrapolation keeps its velocity within v_max. A target that barely moves
+        is held, so arriving early is harmless; it stays in the shared plan."""
         p, v, a = (np.array(x, dtype=float) for x in (position, velocity, acceleration))
-        inp = self._input
-        inp.per_dof_synchronization, inp.minimum_duration = None, None
         if not self._plans(p, v, a):
             self._hold_unplannable(p, v, a)
         t = duration_s
         moving = np.abs(v) * t + 0.5 * np.abs(a) * t * t > _MOVING * (self.q_max - self.q_min)
         early = moving & (np.asarray(self._plan.independent_min_durations) <= t)
-        if not early.any() or self._synchronised(early, p, v, a, t):
-            return
-        # a channel with no profile of exactly duration t stretched the group: synchronise only the channels
-        # that can arrive exactly at t on their own
-        exact = early & [bool(e) and self._single_duration_s(k, (p[k], v[k], a[k]), t) <= t * (1 + 1e-9)
-                         for k, e in enumerate(early)]
-        # the others arrive early and Ruckig extrapolates them: with no acceleration, so that their velocity
-        # stays within v_max
-        a = np.where(early & ~exact, 0.0, a)
-        if not (exact.any() and self._synchronised(exact, p, v, a, t)):
-            inp.per_dof_synchronization, inp.minimum_duration = None, None
+        self._alone = [k for k in np.flatnonzero(early)
+                       if self._single_duration_s(k, (p[k], v[k], a[k]), t) <= t * (1 + 1e-9)]
+        rest = early.copy()
+        rest[self._alone] = False
+        if rest.any():
+            a = np.where(rest, 0.0, a)
             if not self._plans(p, v, a):
                 self._hold_unplannable(p, v, a)
-
-    def _synchronised(self, channels, p, v, a, t: float) -> bool:
-        """Plan with `channels` time-synchronised to a duration of t; whether the plan really takes t."""
-        inp = self._input
-        inp.per_dof_synchronization = [Synchronization.Time if c else Synchronization.No for c in channels]
-        inp.minimum_duration = t
-        return self._plans(p, v, a) and self._plan.duration <= t * (1 + 1e-9)
 
     def _plans(self, p, v, a) -> bool:
         """Set the target state; whether Ruckig can plan to it from the current state (plan in `_plan`)."""
@@ -235,27 +224,28 @@ class Limiter:
         (in place in p, v, a); raise if Ruckig still cannot plan."""
         for k in range(len(p)):
             for target in ((p[k], v[k], a[k]), (p[k], v[k], 0.0), (self._input.current_position[k], 0.0, 0.0)):
-                if np.isfinite(self._single_duration_s(k, target)):
+                if np.isfinite(self._single_duration_s(k, target, keep=False)):
                     p[k], v[k], a[k] = target
                     break
         if not self._plans(p, v, a):
             raise InputError(f"{self.spec.path}: Ruckig cannot plan to the target at tick {self._tick}; "
                              "check the channel limits v_max, a_max, j_max")
 
-    def _single_duration_s(self, k: int, target, minimum_s: float | None = None) -> float:
-        """Duration of channel k's plan alone from its current state to `target` (p, v, a), at least
-        `minimum_s` when given; inf where Ruckig cannot plan it."""
+    def _single_duration_s(self, k: int, target, minimum_s: float | None = None, keep: bool = True) -> float:
+        """Duration of channel k's plan alone from its current state to `target` (p, v, a), at least `minimum_s`
+        when given (the plan is kept in `_one_plans[k]` when `keep`); inf where Ruckig cannot plan it."""
         one, inp = self._one_inputs[k], self._input
+        plan = self._one_plans[k] if keep else self._scratch_plan
         one.current_position = [inp.current_position[k]]
         one.current_velocity = [inp.current_velocity[k]]
         one.current_acceleration = [inp.current_acceleration[k]]
         one.target_position, one.target_velocity, one.target_acceleration = ([float(x)] for x in target)
         one.minimum_duration = minimum_s
         try:
-            ok = self._one.calculate(one, self._one_plan) in _OK
+            ok = self._one.calculate(one, plan) in _OK
         except RuckigError:
             ok = False
-        return self._one_plan.duration if ok else np.inf
+        return plan.duration if ok else np.inf
 
     def run_frame(self, segment: "_Segment") -> np.ndarray:
         """Steer Ruckig along one frame's segment -> unguarded commands (ticks x C).
@@ -295,22 +285,18 @@ class Limiter:
         return guarded
 
     def _ticks(self, count: int) -> list[list[float]]:
-        """`count` Ruckig updates (one per tick) along the current plan, each passing its output on as the next
-        input state."""
-        update, inp, out = self._ruckig.update, self._input, self._output
+        """The frame's plans sampled at the next `count` servo ticks (what one Ruckig update per tick returns,
+        without solving the plans again); their last state becomes the current state."""
+        dt, alone = self.dt_s, [(k, self._one_plans[k].at_time) for k in self._alone]
         rows = []
-        try:
-            for _ in range(count):
-                result = update(inp, out)
-                if result not in _OK:
-                    raise InputError(f"{self.spec.path}: Ruckig failed at tick {self._tick} ({result.name}); "
-                                     "check the channel limits v_max, a_max, j_max")
-                out.pass_to_input(inp)
-                rows.append(out.new_position)
-                self._tick += 1
-        except RuckigError as err:
-            raise InputError(f"{self.spec.path}: Ruckig refused the input at tick {self._tick} "
-                             f"({str(err).strip().splitlines()[0]})") from None
+        for i in range(1, count + 1):
+            position, velocity, acceleration = self._plan.at_time(i * dt)
+            for k, at_time in alone:
+                (position[k],), (velocity[k],), (acceleration[k],) = at_time(i * dt)
+            rows.append(position)
+        inp = self._input
+        inp.current_position, inp.current_velocity, inp.current_acceleration = position, velocity, acceleration
+        self._tick += count
         return rows
 
 
