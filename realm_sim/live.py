@@ -550,9 +550,9 @@ def run_live(policy, source, spec: ChannelSpec, clock, config: LiveConfig | None
                 forces.append(twin.actuator_force())
                 commands.append(u)
                 targets.append(block_target[n % tpf])
-                if n % tpf == tpf - 1 and twin.data.warning.number.any():
-                    name, count = next(iter(twin.warnings().items()))
-                    raise SimulationError(f"simulation diverged: MuJoCo warning {name} at tick {n} "
+                if n % tpf == tpf - 1 and (warned := twin.warnings()):
+                    name, count = next(iter(warned.items()))
+                    raise SimulationError(f"simulation diverged: MuJoCo warning {name} (x{count}) by tick {n} "
                                           f"(t = {n * dt:.4f} s)")
                 n += 1
     except KeyboardInterrupt:
@@ -568,6 +568,9 @@ def run_live(policy, source, spec: ChannelSpec, clock, config: LiveConfig | None
     if ticks == 0:
         raise InputError(f"{source.name}: the run ended before its first servo tick ({ended})")
     played = ticks // tpf
+    # an interrupted run keeps whole frames only: so do its latency records
+    first_tick = {k: t for k, t in first_tick.items() if k < played}
+    missed = [k for k in missed if k < played]
     sim = SimResult(time_s=np.arange(ticks) * dt, command=np.array(commands), achieved=np.array(achieved),
                     force=np.array(forces), servo_hz=float(spec.timing.servo_hz))
     motion = None

@@ -67,6 +67,11 @@ def run(args: argparse.Namespace) -> int:
     from realm_sim.twin import Twin
 
     spec = load_spec(args.spec)
+    twin = Twin(spec)
+    render = args.video or args.rerun
+    if render and args.camera not in (twin.model.camera(i).name for i in range(twin.model.ncam)):
+        cameras = ", ".join(twin.model.camera(i).name for i in range(twin.model.ncam))
+        raise InputError(f"--camera {args.camera}: no such camera in the scene (cameras: {cameras})")
     try:
         # Entered first: an existing output is refused before any work, and any failure leaves nothing.
         with output_folder(args.out, overwrite=args.overwrite) as folder:
@@ -83,8 +88,6 @@ def run(args: argparse.Namespace) -> int:
                 grounded = grounding.ground(motion, spec, rules)
                 target, command, saturated, fps = (grounded.target, grounded.command, grounded.saturated,
                                                    grounded.fps)
-            twin = Twin(spec)
-            render = args.video or args.rerun
             with _Outputs(folder, twin, args, fps) if render else _NoOutputs() as outputs:
                 result = simulate(twin, command, on_frame=outputs.frame if render else None,
                                   ticks_per_frame=round(spec.timing.servo_hz / fps),
