@@ -11,6 +11,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from realm_sim.errors import InputError
 
@@ -92,3 +93,15 @@ def load_npz(path: str | os.PathLike) -> dict:
         raise InputError(f"{path}: file not found") from None
     except Exception as err:  # zipfile, pickle and value errors of a corrupt file
         raise InputError(f"{path}: not a readable .npz file ({err})") from None
+
+
+def load_yaml(path: str | os.PathLike, what: str):
+    """The parsed content of a YAML file; a missing or unreadable file is an InputError naming it and `what`
+    it should be (e.g. "spec file")."""
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{path}: {what} not found") from None
+    except (OSError, yaml.YAMLError) as err:
+        raise InputError(f"{path}: cannot read {what} ({str(err).splitlines()[0]})") from None

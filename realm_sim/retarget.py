@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from realm_sim import constants
+from realm_sim.atomic import load_yaml
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
 from realm_sim.spec import ChannelSpec
@@ -77,12 +77,7 @@ def load_rules(path: str | os.PathLike = constants.RETARGET_RULES,
                channels: tuple[str, ...] = constants.CHANNELS) -> RetargetRules:
     """Read and validate a rules file; errors name the file, channel and entry."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: rules file not found") from None
-    except (OSError, yaml.YAMLError) as err:
-        raise InputError(f"{path}: cannot read rules file ({str(err).splitlines()[0]})") from None
+    raw = load_yaml(path, "rules file")
     if not isinstance(raw, dict) or not isinstance(raw.get("channels"), dict) or not raw["channels"]:
         raise InputError(f"{path}: expected a mapping with a non-empty 'channels' mapping")
     unknown = set(raw) - {"channels"}

@@ -11,7 +11,7 @@ import numpy as np
 import yaml
 
 from realm_sim import constants
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import atomic_path, load_yaml
 from realm_sim.errors import InputError
 
 UNITS = ("normalized", "rad")
@@ -127,12 +127,7 @@ class ChannelSpec:
 def load_spec(path: str | os.PathLike = constants.CHANNEL_SPEC) -> ChannelSpec:
     """Read and validate a channel spec file; every error names the file, channel and field."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: spec file not found") from None
-    except (OSError, yaml.YAMLError) as err:
-        raise InputError(f"{path}: cannot read spec file ({str(err).splitlines()[0]})") from None
+    raw = load_yaml(path, "spec file")
     if not isinstance(raw, dict) or not isinstance(raw.get("channels"), list) or not raw["channels"]:
         raise InputError(f"{path}: expected a mapping with a non-empty 'channels' list")
     try:

@@ -28,7 +28,7 @@ import yaml
 from tqdm import tqdm
 
 from realm_sim import calibration, constants, detectors, retarget, runlog
-from realm_sim.atomic import atomic_path, output_folder
+from realm_sim.atomic import atomic_path, load_yaml, output_folder
 from realm_sim.errors import InputError
 from realm_sim.grounding import ground
 from realm_sim.motion import FaceMotion, neutral_motion, read_face_motion
@@ -113,12 +113,7 @@ def _describe(key: str, value: float) -> str:
 def load_grid(path: str | os.PathLike) -> dict:
     """Read a grid YAML file (validated later by `parse_grid`, which needs the spec)."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: grid file not found") from None
-    except (OSError, yaml.YAMLError) as err:
-        raise InputError(f"{path}: cannot read grid file ({str(err).splitlines()[0]})") from None
+    raw = load_yaml(path, "grid file")
     if not isinstance(raw, dict):
         raise InputError(f"{path}: a grid file is a mapping with 'groups' and/or 'default'")
     return raw
