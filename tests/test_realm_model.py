@@ -113,16 +113,37 @@ def test_refinement_off_and_unmodulated_noise():
 @pytest.mark.parametrize("modulated", [True, False])
 def test_fast_refinement_matches_the_module(modulated):
     torch.manual_seed(0)
-    r = RealmGenerator(tiny(modulated_noise=modulated)).refiner.eval()
+    g = RealmGenerator(tiny(modulated_noise=modulated)).eval()
+    r = g.refiner
     for p in r.parameters():
         torch.nn.init.normal_(p, std=0.3)
-    x, speaker, noise = torch.randn(3, 8, 52), torch.randn(3, 8, 32), torch.randn(3, 8, 16)  # 3 windows (traced on 2)
+    coarse, speaker, noise = torch.randn(3, 8, 55), torch.randn(3, 8, 32), torch.randn(3, 8, 16)  # traced on 2
     with torch.no_grad():
         fast = r.fast()
-        assert torch.allclose(fast(x, speaker, noise), r(x, speaker, noise), atol=1e-5)
-        assert torch.equal(fast(x, speaker, noise), fast._delta(x, speaker, noise))
+        assert torch.allclose(fast(coarse, speaker, noise), g.refine(coarse, speaker, noise), atol=1e-5)
+        with torch.jit.optimized_execution(False):
+            assert torch.equal(fast(coarse, speaker, noise), fast._refine(coarse, speaker, noise))
+        assert torch.equal(fast(coarse, speaker, noise)[..., 52:], coarse[..., 52:])  # pose untouched, bitwise
         r.output.bias.add_(1.0)  # a rebuilt graph after a weight change
-        assert r.fast() is not fast and torch.allclose(r.fast()(x, speaker, noise), r(x, speaker, noise), atol=1e-5)
+        assert r.fast() is not fast
+        assert torch.allclose(r.fast()(coarse, speaker, noise), g.refine(coarse, speaker, noise), atol=1e-5)
+
+
+@pytest.mark.parametrize("switch", [None, "gated_fusion", "refinement"])
+def test_fast_generator_matches_the_modules(switch):
+    cfg = tiny(**({switch: False} if switch else {}))
+    torch.manual_seed(0)
+    g = RealmGenerator(cfg).eval()
+    for p in g.parameters():
+        torch.nn.init.normal_(p, std=0.3)
+    audio, history = torch.randn(3, 8, cfg.audio_dim), torch.randn(8, cfg.motion_dim)
+    noise = None if g.refiner is None else torch.randn(3, 8, cfg.refine_channels)
+    with torch.no_grad():
+        motion, gate, last = g.fast()(audio, history, noise)
+        ref, coarse, ref_gate = g(audio[None], history[None], None if noise is None else noise[None])
+        assert torch.allclose(motion, ref[0], atol=1e-5) and torch.allclose(last, coarse[0, -1], atol=1e-5)
+        assert (gate is None) == (ref_gate is None) and (gate is None or torch.allclose(gate, ref_gate[0], atol=1e-6))
+    assert g.fast() is g.fast()
 
 
 def test_vico_size_within_3_percent_of_paper_and_macs_match_flop_counter():

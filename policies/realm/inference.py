@@ -47,9 +47,8 @@ def rollout(model: RealmGenerator, audio: torch.Tensor, history: torch.Tensor,
     """
     w = model.cfg.window
     k = audio.shape[0] // w
-    coarse, gate, speaker = model.coarse.fast_rollout()(audio.reshape(k, w, -1), history)
-    motion = model.refine(coarse, speaker, noise, fast=True)
-    return motion.reshape(k * w, -1), None if gate is None else gate.reshape(-1), coarse[-1]
+    motion, gate, history = model.fast()(audio.view(k, w, -1), history, noise)
+    return motion.view(k * w, -1), None if gate is None else gate.view(-1), history
 
 
 @register_policy("realm")

@@ -322,6 +322,32 @@ def _trace(fn, *example: torch.Tensor):
         return torch.jit.trace(fn, example, check_trace=False)
 
 
+def _window_loop(step):
+    """The traced window `step` applied window after window, each on the previous one's motion, scripted into
+    one TorchScript call (no Python between windows): (fusion memory of K windows, history) -> motion
+    K x W x d_m and gate K x W (K x 0 when the step has no gate)."""
+
+    def loop(scores_w: torch.Tensor, scores_b: torch.Tensor, values_out: torch.Tensor,
+             history: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        motion: list[torch.Tensor] = []
+        gates: list[torch.Tensor] = []
+        for k in range(scores_w.shape[0]):
+            out = step(scores_w[k], scores_b[k], values_out[k], history)
+            history = out[0]
+            motion.append(history)
+            gates.append(out[-1] if len(out) > 1 else history.new_empty(0))
+        return torch.stack(motion), torch.stack(gates)
+
+    return _script(loop)
+
+
+def _script(fn):
+    """fn compiled by `torch.jit.script` (calls to traced graphs in it stay single calls)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return torch.jit.script(fn)
+
+
 def _cached(module: nn.Module, build):
     """build(module), kept while no parameter's data changes (in place, by `load_state_dict` or by
     `.to()`); replacing a submodule is not followed."""
@@ -398,8 +424,8 @@ class CoarseRollout:
     gated memory [(1-g) E_H ; g C] enters as lerp(E_H part, C part, g), g being one scalar per
     frame; the fusion's cross-attention keys and values (the speaker is known for all windows) are
     folded into per-window score and output matrices. Built from the weights at construction, with
-    the speaker encoding and one window step traced (`_trace`): `CoarseModel.fast_rollout()` keeps
-    it current.
+    the speaker encoding and one window step traced (`_trace`) and the loop over windows scripted
+    (`_window_loop`): `CoarseModel.fast_rollout()` keeps it current.
     """
 
     def __init__(self, coarse: "CoarseModel"):
@@ -444,6 +470,7 @@ class CoarseRollout:
         self.encode = _trace(self._encode, torch.zeros(2, self.w, cfg.audio_dim, device=dev))
         self.step = _trace(self._step, torch.zeros(d, hw, device=dev), torch.zeros(self.w, hw, device=dev),
                            torch.zeros(hw, d, device=dev), torch.zeros(self.w, cfg.motion_dim, device=dev))
+        self.windows = _window_loop(self.step)
 
     def _layer(self, layer: DecoderLayer) -> dict:
         q, scale = layer.cross_attention.q, (self.d // self.heads) ** -0.5
@@ -474,14 +501,10 @@ class CoarseRollout:
     def __call__(self, audio: torch.Tensor, history: torch.Tensor):
         """Speaker features K x W x F and history W x d_m -> coarse motion K x W x d_m, gate K x W (or None)
         and the speaker encodings E_A, K x W x D."""
-        motion, gates = [], []
         with torch.jit.optimized_execution(False):
             speaker, *fusion_memory = self.encode(audio)
-            for window in zip(*fusion_memory):
-                history, *g = self.step(*window, history)
-                motion.append(history)
-                gates += g
-        return torch.stack(motion), torch.stack(gates) if gates else None, speaker
+            motion, gate = self.windows(*fusion_memory, history)
+        return motion, gate if self.gate is not None else None, speaker
 
     def _encode(self, audio: torch.Tensor) -> tuple:
         """Traced into `self.encode`: E_A of all windows and their fusion memory (`_fusion_memory`)."""
@@ -575,8 +598,9 @@ class Refinement(nn.Module):
 
 
 class RefinementEval:
-    """Eval-only `Refinement` (the same outputs to float rounding): its convolutions as matrix
-    products, Dropout skipped, no module calls, traced (`_trace`). `Refinement.fast()` keeps it current."""
+    """Eval-only `RealmGenerator.refine` (the same outputs to float rounding): coarse motion in, motion out,
+    the refinement's convolutions as matrix products, Dropout skipped, no module calls, traced (`_trace`).
+    `Refinement.fast()` keeps it current."""
 
     def __init__(self, refiner: Refinement):
         self.convs = [_conv_taps(refiner.encoder[0]), _conv_taps(refiner.encoder[2])]
@@ -585,18 +609,24 @@ class RefinementEval:
         self.squeeze = (_linear(refiner.squeeze[0]), _linear(refiner.squeeze[2]))
         self.transformer = _encoder_params(refiner.transformer)
         self.output = _linear(refiner.output)
+        self.d_x = refiner.encoder[0].in_channels
         speaker_dim = 1 if refiner.modulator is None else refiner.modulator.in_features
         dev = refiner.output.weight.device
-        self.delta = _trace(self._delta, torch.zeros(2, 8, refiner.encoder[0].in_channels, device=dev),
-                            torch.zeros(2, 8, speaker_dim, device=dev), torch.zeros(2, 8, refiner.channels, device=dev))
+        self.refine = _trace(self._refine, torch.zeros(2, 8, self.d_x + 1, device=dev),
+                             torch.zeros(2, 8, speaker_dim, device=dev), torch.zeros(2, 8, refiner.channels, device=dev))
 
-    def __call__(self, expression: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """Delta x, N x W x d_x, as `Refinement.forward`."""
+    def __call__(self, coarse: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """Motion N x W x d_m from coarse motion (N x W x d_m), E_A (N x W x D) and eps (N x W x C)."""
         with torch.jit.optimized_execution(False):
-            return self.delta(expression, speaker, noise)
+            return self.refine(coarse, speaker, noise)
+
+    def _refine(self, coarse: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """`__call__`, traced into `self.refine`: expression + Delta x, pose the same."""
+        x = coarse[:, :, :self.d_x]
+        return torch.cat([x + self._delta(x, speaker, noise), coarse[:, :, self.d_x:]], dim=-1)
 
     def _delta(self, expression: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """`__call__`, traced into `self.delta`."""
+        """Delta x, N x W x d_x, as `Refinement.forward`."""
         n, t = expression.shape[0], expression.shape[1]
         z = F.gelu(_conv(F.gelu(_conv(expression, self.convs[0])), self.convs[1]))
         if self.modulator is None:
@@ -620,22 +650,21 @@ class RealmGenerator(nn.Module):
         self.coarse = CoarseModel(cfg)
         self.refiner = Refinement(cfg) if cfg.refinement else None
 
-    def refine(self, coarse: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor | None,
-               fast: bool = False) -> torch.Tensor:
-        """Final motion from coarse motion (... x W x d_m): expression + Delta x, pose the same tensor.
-
-        fast: the eval-only `RefinementEval` (inference) instead of the module.
-        """
+    def refine(self, coarse: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor | None) -> torch.Tensor:
+        """Final motion from coarse motion (... x W x d_m): expression + Delta x, pose the same tensor."""
         if self.refiner is None:
             return coarse
         lead = coarse.shape[:-2]
         w = coarse.shape[-2]
         d_x = self.cfg.expression_dim
         x = coarse[..., :d_x].reshape(-1, w, d_x)
-        refiner = self.refiner.fast() if fast else self.refiner
-        delta = refiner(x, speaker.reshape(-1, w, speaker.shape[-1]), noise.reshape(-1, w, noise.shape[-1]))
+        delta = self.refiner(x, speaker.reshape(-1, w, speaker.shape[-1]), noise.reshape(-1, w, noise.shape[-1]))
         expression = coarse[..., :d_x] + delta.reshape(*lead, w, d_x)
         return torch.cat([expression, coarse[..., d_x:]], dim=-1)
+
+    def fast(self) -> "GeneratorEval":
+        """The eval-only `GeneratorEval` of the current weights."""
+        return _cached(self, GeneratorEval)
 
     def noise_shape(self, batch_shape: tuple[int, ...]) -> tuple[int, ...]:
         return (*batch_shape, self.cfg.window, self.cfg.refine_channels)
@@ -646,6 +675,36 @@ class RealmGenerator(nn.Module):
         if self.refiner is not None and noise is None:
             noise = torch.randn(self.noise_shape(coarse.shape[:2]))
         return self.refine(coarse, speaker, noise), coarse, gate
+
+
+class GeneratorEval:
+    """Eval-only, batch-1 rollout of the whole generator (`inference.rollout`): `CoarseRollout`'s speaker
+    encoding and loop over windows and `RefinementEval` in one scripted TorchScript call (no Python between
+    them). `RealmGenerator.fast()` keeps it current."""
+
+    def __init__(self, generator: RealmGenerator):
+        self.coarse, self.gated = generator.coarse.fast_rollout(), generator.cfg.gated_fusion
+        self.run = None
+        if generator.refiner is not None:
+            encode, windows, refine = self.coarse.encode, self.coarse.windows, generator.refiner.fast().refine
+
+            def run(audio: torch.Tensor, history: torch.Tensor,
+                    noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                speaker, scores_w, scores_b, values_out = encode(audio)
+                coarse, gate = windows(scores_w, scores_b, values_out, history)
+                return refine(coarse, speaker, noise), gate, coarse[-1]
+
+            self.run = _script(run)
+
+    def __call__(self, audio: torch.Tensor, history: torch.Tensor, noise: torch.Tensor | None):
+        """Speaker features K x W x F, history W x d_m and eps K x W x C (None without refinement) -> motion
+        K x W x d_m, gate K x W (None without gated fusion) and the last coarse window (the next history)."""
+        if self.run is None:
+            coarse, gate, _ = self.coarse(audio, history)
+            return coarse, gate, coarse[-1]
+        with torch.jit.optimized_execution(False):
+            motion, gate, last = self.run(audio, history, noise)
+        return motion, gate if self.gated else None, last
 
 
 class Discriminator(nn.Module):
