@@ -41,14 +41,14 @@ from policies.realm.model import CoarseModel, RealmConfig  # noqa: E402
 from policies.realm.train import clip_arrays, coarse_losses, fit_normalization, split_clips  # noqa: E402
 
 W, LAG, STRIDE = 16, 8, 4
-CHANNEL = {"brow_raise": (constants.ARKIT_BLENDSHAPES.index("browInnerUp"), 1.0),
-           "smile": (constants.ARKIT_BLENDSHAPES.index("mouthSmileLeft"), 1.0), "nod": (52, -1.0)}
+D_X = len(constants.ARKIT_BLENDSHAPES)
+CHANNEL = {kind: (column + (D_X if block == "pose" else 0), sign)  # column of the motion matrix, sign
+           for kind, (block, column, sign) in synth.REACTION_CHANNELS.items()}
 
 
 def reactions(clip) -> list[tuple[int, int, str]]:
     """(onset frame, cue frame, type) of each reaction in the clip's ground truth."""
-    truth = json.loads((Path(clip.audio_path).parent / "truth.json").read_text())
-    return [(r["frame"], truth["cues"][r["cue"]]["frame"], r["type"]) for r in truth["reactions"]]
+    return [(r["frame"], clip.truth["cues"][r["cue"]]["frame"], r["type"]) for r in clip.truth["reactions"]]
 
 
 def training_windows(clips):

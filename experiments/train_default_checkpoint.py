@@ -117,17 +117,13 @@ def references(dataset, split: str = "test") -> dict:
 def reaction_response(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> dict:
     """Mean rise of the reacting channel 0.5 s after each true reaction's onset (synth truth), model vs truth:
     browInnerUp for brow raises, mouthSmileLeft for smiles, head pitch dip (rad, positive) for nods."""
-    channel = {"brow_raise": ("expression", constants.ARKIT_BLENDSHAPES.index("browInnerUp"), 1.0),
-               "smile": ("expression", constants.ARKIT_BLENDSHAPES.index("mouthSmileLeft"), 1.0),
-               "nod": ("pose", 0, -1.0)}
     rises: dict[str, list[tuple[float, float]]] = {}
     for i, clip in enumerate(dataset.clips(split)):
         m = clip.listener_motion
-        truth = json.loads((Path(clip.audio_path).parent / "truth.json").read_text())
         pred = policy.generate(clip.speaker_features, clip.fps, history=type(m)(m.expression[:1], m.pose[:1], m.fps,
                                                                                 m.names), seed=seed + i)
-        for r in truth["reactions"]:
-            block, ch, sign = channel[r["type"]]
+        for r in clip.truth["reactions"]:
+            block, ch, sign = synth.REACTION_CHANNELS[r["type"]]
             f0, f1 = r["frame"] - 1, r["frame"] + int(round(0.5 * clip.fps)) - 1
             if f0 < 0 or f1 >= m.frames:
                 continue

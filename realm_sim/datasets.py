@@ -52,6 +52,7 @@ class Clip:
     speaker_id: str
     fps: float
     audio_path: Path | None = None
+    truth: dict | None = None  # the synthetic benchmark's truth.json (cues, reactions, blinks); None for recorded data
 
     @property
     def frames(self) -> int:
@@ -196,10 +197,11 @@ def _load_synthetic_clip(ds: ListenerDataset, split: str, entry: dict) -> Clip:
     if speaker.frames != listener.frames:
         raise InputError(f"{folder / 'speaker.npz'}: {speaker.frames} frames but listener.npz has {listener.frames}")
     truth_path = folder / "truth.json"
-    ids = json.loads(truth_path.read_text()) if truth_path.is_file() else {}
+    truth = json.loads(truth_path.read_text()) if truth_path.is_file() else None
+    ids = truth or {}
     feats = _speaker_features(folder / "speaker.wav", listener.frames, ds.fps, ds._options)
     return Clip(entry["clip_id"], split, feats, speaker, listener, str(ids.get("listener_id", "unknown")),
-                str(ids.get("speaker_id", "unknown")), ds.fps, folder / "speaker.wav")
+                str(ids.get("speaker_id", "unknown")), ds.fps, folder / "speaker.wav", truth)
 
 
 # --- ViCo ---------------------------------------------------------------------------------------

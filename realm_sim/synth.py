@@ -329,6 +329,12 @@ def blink_schedule(rng: np.random.Generator, rate_bpm: float, duration_s: float,
     return out
 
 
+# The channel that shows each reaction type (as `listener_motion` draws it) and the sign of its rise:
+# (motion block, column in that block, sign); a nod dips the head's pitch.
+REACTION_CHANNELS = {"brow_raise": ("expression", B["browInnerUp"], 1.0),
+                     "smile": ("expression", B["mouthSmileLeft"], 1.0), "nod": ("pose", 0, -1.0)}
+
+
 def listener_motion(rng: np.random.Generator, lst: Listener, cues: list[tuple[int, str]], frames: int,
                     fps: float, lag_frames: int) -> tuple[np.ndarray, np.ndarray, list[dict], list[dict]]:
     """(blendshapes T x 52, head T x 3 rad, reactions, blinks) of a listener reacting to the cues."""

@@ -30,6 +30,7 @@ def test_synthetic_clips_norm_stats_and_windows(synth_root, tmp_path):
     assert c.listener_motion.is_robot_preset and c.speaker_motion.frames == c.frames
     assert c.listener_id.startswith("lst") and c.speaker_id.startswith("spk") and c.audio_path.name == "speaker.wav"
     assert ds.clips("ood")[0].listener_id.startswith("ood")
+    assert c.truth["listener_id"] == c.listener_id and {"cues", "reactions", "blinks"} <= set(c.truth)
     norm = NormStats.fit(clips)
     norm.save(tmp_path / "norm.npz")
     again = NormStats.load(tmp_path / "norm.npz")
@@ -109,6 +110,7 @@ def test_vico_layout(tmp_path):
     c = train[1]
     assert c.listener_motion.expression.shape == (45, 64) and c.listener_motion.pose.shape == (45, 6)
     assert c.speaker_features.shape == (45, 81) and (c.listener_id, c.speaker_id) == ("l1", "s2")
+    assert c.truth is None  # recorded data have no generator's truth
     coeff = scipy.io.loadmat(root / "recons" / "0002mat.listener.mat")["coeff"]
     assert np.allclose(c.listener_motion.expression, coeff[:, 80:144])
     assert np.allclose(c.listener_motion.pose, np.concatenate([coeff[:, 224:227], coeff[:, 254:257]], 1))
