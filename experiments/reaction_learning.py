@@ -16,7 +16,14 @@ Variants (output frame i of a window):
   encoder  a linear head on the speaker encoding E_A of frame i - 8
   context  a linear head on the fused context C_i
   mlp      an MLP on the speaker features of frames i - 12 .. i - 5 (zero before the window)
-Writes experiments/results/reaction_learning.json.
+and, with the fusion's context C replaced by `PriorFusion`'s (attention weights from the shifted-ALiBi
+prior alone, no content term q.k, and no residual from the history queries: C_i is then a learned map of
+speaker evidence only, as Eq. 3's c_t = sum_j pi_tj a_j):
+  prior          a linear head on that C_i
+  prior_memory   a linear head on the gated memory Z_i = [(1 - g) E_H ; g C_i]
+  prior_ungated  a linear head on [E_H ; C_i] (no gate)
+  realm_prior    the coarse pathway with that fusion (gate and reaction decoder as in realm)
+Writes experiments/results/reaction_learning.json (or --out).
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +45,7 @@ sys.path.insert(0, str(ROOT))
 from realm_sim import constants, synth  # noqa: E402
 from realm_sim.atomic import atomic_path  # noqa: E402
 from realm_sim.datasets import open_dataset  # noqa: E402
-from policies.realm.model import CoarseModel, RealmConfig  # noqa: E402
+from policies.realm.model import CoarseModel, RealmConfig, ReactiveFusion  # noqa: E402
 from policies.realm.train import clip_arrays, coarse_losses, fit_normalization, split_clips  # noqa: E402
 
 W, LAG, STRIDE = 16, 8, 4
@@ -81,23 +89,46 @@ def test_windows(clips):
     return cases, *(torch.from_numpy(np.stack(x)) for x in (audio, history, truth))
 
 
+class PriorFusion(ReactiveFusion):
+    """The fusion with C_i = LN3(c + FF(c)), c = LN2(out(sum_j pi_ij v_j)), pi_ij = softmax_j of the shifted-ALiBi
+    bias alone: the layer's value, output, norm and feed-forward weights, no query-key term, no history residual."""
+
+    def context(self, history: torch.Tensor, speaker: torch.Tensor) -> torch.Tensor:
+        layer, (b, w, d) = self.layer, history.shape
+        attention = layer.cross_attention
+        values = attention.kv(speaker).chunk(2, dim=-1)[1].view(b, speaker.shape[1], self.heads, -1).transpose(1, 2)
+        weights = self.bias[:, :w, :speaker.shape[1]].softmax(-1)  # heads x W x W
+        c = layer.norm2(attention.out((weights @ values).transpose(1, 2).reshape(b, w, d)))
+        return layer.norm3(c + layer.ff(c))
+
+
+MEMORY_HEADS = ("prior_memory", "prior_ungated")  # heads on the 2D-wide memory rather than on D features
+
+
 class Variant(nn.Module):
     """One variant's network: normalised audio B x W x F and history B x W x d_m -> motion B x W x d_m."""
 
     def __init__(self, name: str, cfg: RealmConfig):
         super().__init__()
+        if name == "prior_ungated":
+            cfg = replace(cfg, gated_fusion=False)
         self.name, self.coarse = name, CoarseModel(cfg)
+        if name.startswith("prior") or name == "realm_prior":
+            self.coarse.fusion = PriorFusion(cfg)
         if name == "mlp":
             self.mlp = nn.Sequential(nn.Linear(8 * cfg.audio_dim, 256), nn.GELU(), nn.Linear(256, 256), nn.GELU())
-        if name != "realm":
-            self.head = nn.Linear(256 if name == "mlp" else cfg.width, cfg.motion_dim)
+        if not name.startswith("realm"):
+            width = 256 if name == "mlp" else (2 if name in MEMORY_HEADS else 1) * cfg.width
+            self.head = nn.Linear(width, cfg.motion_dim)
             nn.init.zeros_(self.head.weight)
             nn.init.zeros_(self.head.bias)
 
     def forward(self, audio: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
         last = history[:, -1:]
-        if self.name == "realm":
+        if self.name.startswith("realm"):
             return self.coarse.step(self.coarse.speaker(audio), history)[0]
+        if self.name in MEMORY_HEADS:
+            return last + self.head(self.coarse.fusion(self.coarse.encode_history(history), self.coarse.speaker(audio))[0])
         if self.name == "mlp":
             padded = torch.cat([audio.new_zeros(audio.shape[0], 12, audio.shape[2]), audio], 1)
             frames = torch.stack([padded[:, i:i + 8].flatten(1) for i in range(W)], 1)
@@ -109,10 +140,11 @@ class Variant(nn.Module):
         return last + self.head(self.coarse.fusion.context(self.coarse.encode_history(history), speaker))
 
 
-def run(name: str, data, steps: int, batch: int = 64, seed: int = 0) -> dict:
+def run(name: str, data, steps: int, batch: int = 64, seed: int = 0, alibi_slopes: tuple | None = None) -> dict:
     train, norm, (audio, motion, timeable), (cases, t_audio, t_history, t_truth) = data
     torch.manual_seed(seed)
-    net = Variant(name, RealmConfig(audio_dim=audio.shape[2], expression_dim=52, pose_dim=3, dropout=0.0))
+    cfg = RealmConfig(audio_dim=audio.shape[2], expression_dim=52, pose_dim=3, dropout=0.0)
+    net = Variant(name, cfg if alibi_slopes is None else replace(cfg, alibi_slopes=tuple(alibi_slopes)))
     opt = torch.optim.AdamW(net.parameters(), lr=1e-3, betas=(0.9, 0.999), weight_decay=1e-4)
     rng = torch.Generator().manual_seed(seed)
     start = time.perf_counter()
@@ -138,7 +170,7 @@ def run(name: str, data, steps: int, batch: int = 64, seed: int = 0) -> dict:
         e = min(W - 1, p + 5)
         rise = [sign * (x[e, ch] - x[p - 1, ch]) for x in (out, truth)]
         rises.setdefault(kind, []).append(rise)
-    return {"variant": name, "steps": steps, "seconds": round(time.perf_counter() - start, 1),
+    return {"variant": name, "alibi_slopes": list(net.coarse.cfg.alibi_slopes), "steps": steps, "seconds": round(time.perf_counter() - start, 1),
             "final_loss": loss.item(), "rise": {k: {"windows": len(v), "predicted": float(np.mean([a for a, _ in v])),
                                                     "true": float(np.mean([b for _, b in v]))}
                                                 for k, v in sorted(rises.items())}}
@@ -150,7 +182,9 @@ def main() -> int:
                         help="a synthetic benchmark (made like the default checkpoint's when missing)")
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--variants", nargs="+", default=["realm", "encoder", "context", "mlp"],
-                        choices=["realm", "encoder", "context", "mlp"])
+                        choices=["realm", "encoder", "context", "mlp", "prior", "prior_memory", "prior_ungated",
+                                 "realm_prior"])
+    parser.add_argument("--alibi-slopes", nargs=4, type=float, help="m_h of the four heads (default: the model's)")
     parser.add_argument("--out", default=str(ROOT / "experiments" / "results" / "reaction_learning.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -161,7 +195,7 @@ def main() -> int:
     data = train, fit_normalization(train), training_windows(train), test_windows(dataset.clips("test"))
     results = []
     for name in args.variants:
-        results.append(run(name, data, args.steps))
+        results.append(run(name, data, args.steps, alibi_slopes=args.alibi_slopes))
         print(json.dumps(results[-1]), flush=True)
     with atomic_path(args.out) as tmp:
         Path(tmp).write_text(json.dumps(results, indent=2))
