@@ -2,10 +2,12 @@
 
 Usage:
     python experiments/reaction_learning.py [--data DIR] [--steps 400] [--variants realm encoder context mlp]
+        [--alibi-slopes M1 M2 M3 M4] [--reconstruction l1|mse] [--reconstruction-weight 1] [--out FILE]
 
-Every variant is trained with stage I's loss (L1 + velocity + boundary, data units; dropout off) on single
-windows of the benchmark's training clips, teacher-forced: the history is the ground truth's previous window,
-or its last frame repeated (half each, as at a clip's start). Half of each batch is drawn from the windows
+Every variant is trained with stage I's loss (L1 + velocity + boundary, data units; with --reconstruction mse
+the squared error in place of L1; dropout off) on single windows of the benchmark's training clips,
+teacher-forced: the history is the ground truth's previous window, or its last frame repeated (half each, as
+at a clip's start). Half of each batch is drawn from the windows
 whose audio can time a reaction (its cue in the window's first half, its onset in the second: the fusion's
 prior centres output frame i on speaker frame i - 8). Evaluated on the test split's windows that hold a
 reaction's cue and its onset p: the rise of the reacting channel from frame p - 1 to p + 5, predicted and
@@ -140,7 +142,10 @@ class Variant(nn.Module):
         return last + self.head(self.coarse.fusion.context(self.coarse.encode_history(history), speaker))
 
 
-def run(name: str, data, steps: int, batch: int = 64, seed: int = 0, alibi_slopes: tuple | None = None) -> dict:
+def run(name: str, data, steps: int, batch: int = 64, seed: int = 0, alibi_slopes: tuple | None = None,
+        reconstruction: str = "l1", reconstruction_weight: float = 1.0) -> dict:
+    """Train one variant and measure its rises; `reconstruction` "mse" replaces stage I's L1 term by the
+    squared error (summed over channels, data units), weighted by `reconstruction_weight`."""
     train, norm, (audio, motion, timeable), (cases, t_audio, t_history, t_truth) = data
     torch.manual_seed(seed)
     cfg = RealmConfig(audio_dim=audio.shape[2], expression_dim=52, pose_dim=3, dropout=0.0)
@@ -157,7 +162,9 @@ def run(name: str, data, steps: int, batch: int = 64, seed: int = 0, alibi_slope
         history = torch.where(seeded, history[:, -1:].expand_as(history), history)
         pred = norm.motion_units(net(norm.audio(audio[idx]), history))
         rec, vel, bnd = coarse_losses(pred, m[:, W:], m[:, W - 1:W], norm)
-        loss = rec + vel + 5.0 * bnd
+        if reconstruction == "mse":
+            rec = (pred - m[:, W:]).pow(2).sum(-1).mean()
+        loss = reconstruction_weight * rec + vel + 5.0 * bnd
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -170,7 +177,8 @@ def run(name: str, data, steps: int, batch: int = 64, seed: int = 0, alibi_slope
         e = min(W - 1, p + 5)
         rise = [sign * (x[e, ch] - x[p - 1, ch]) for x in (out, truth)]
         rises.setdefault(kind, []).append(rise)
-    return {"variant": name, "alibi_slopes": list(net.coarse.cfg.alibi_slopes), "steps": steps, "seconds": round(time.perf_counter() - start, 1),
+    return {"variant": name, "alibi_slopes": list(net.coarse.cfg.alibi_slopes), "reconstruction": reconstruction,
+            "reconstruction_weight": reconstruction_weight, "steps": steps, "seconds": round(time.perf_counter() - start, 1),
             "final_loss": loss.item(), "rise": {k: {"windows": len(v), "predicted": float(np.mean([a for a, _ in v])),
                                                     "true": float(np.mean([b for _, b in v]))}
                                                 for k, v in sorted(rises.items())}}
@@ -185,6 +193,9 @@ def main() -> int:
                         choices=["realm", "encoder", "context", "mlp", "prior", "prior_memory", "prior_ungated",
                                  "realm_prior"])
     parser.add_argument("--alibi-slopes", nargs=4, type=float, help="m_h of the four heads (default: the model's)")
+    parser.add_argument("--reconstruction", choices=["l1", "mse"], default="l1",
+                        help="stage I's reconstruction term: L1 (the paper's) or the squared error")
+    parser.add_argument("--reconstruction-weight", type=float, default=1.0)
     parser.add_argument("--out", default=str(ROOT / "experiments" / "results" / "reaction_learning.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -195,7 +206,8 @@ def main() -> int:
     data = train, fit_normalization(train), training_windows(train), test_windows(dataset.clips("test"))
     results = []
     for name in args.variants:
-        results.append(run(name, data, args.steps, alibi_slopes=args.alibi_slopes))
+        results.append(run(name, data, args.steps, alibi_slopes=args.alibi_slopes, reconstruction=args.reconstruction,
+                           reconstruction_weight=args.reconstruction_weight))
         print(json.dumps(results[-1]), flush=True)
     with atomic_path(args.out) as tmp:
         Path(tmp).write_text(json.dumps(results, indent=2))
