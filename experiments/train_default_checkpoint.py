@@ -2,6 +2,7 @@
 
 Usage:
     python experiments/train_default_checkpoint.py [--work runs/default] [--clips 48] [--seed 0]
+        [--reconstruction l1|mse --reconstruction-weight W --asset OUT.pt --results OUT.json]
 
 Writes the data set and run folder under --work, copies the trained generator to
 assets/realm_robot.pt, and evaluates it against a mean-listener baseline on the synthetic test
@@ -145,6 +146,9 @@ def main() -> int:
     parser.add_argument("--evaluate-only", action="store_true",
                         help="re-evaluate --asset on the benchmark in --work and update --results")
     parser.add_argument("--results", default=str(ROOT / "experiments" / "results" / "default_checkpoint.json"))
+    parser.add_argument("--reconstruction", choices=["l1", "mse"], default="l1",
+                        help="stage I's fit term: l1 (the paper's, the default checkpoint's) or mse (squared error)")
+    parser.add_argument("--reconstruction-weight", type=float, default=1.0, help="its weight (lambda_reconstruction)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     work = Path(args.work)
@@ -166,7 +170,9 @@ def main() -> int:
             tmp.write_text(json.dumps(result, indent=2))
         print(json.dumps(result, indent=2))
         return 0
-    config = TrainConfig.from_dict({**DEFAULT_TRAINING, "seed": args.seed})
+    training = {**DEFAULT_TRAINING, "reconstruction": args.reconstruction,
+                "lambda_reconstruction": args.reconstruction_weight}
+    config = TrainConfig.from_dict({**training, "seed": args.seed})
     trainer = Trainer(dataset, config, run_dir, resume=args.resume, threads=args.threads)
     trainer.run()
     train_s = time.perf_counter() - start - data_s
@@ -179,7 +185,7 @@ def main() -> int:
     result["reaction_response"] = reaction_response(policy, dataset, "test", seed=args.seed)
     result.update({"data_seconds": round(data_s, 1), "train_seconds": round(train_s, 1),
                    "threads": args.threads, "train_segments": len(trainer.train_data), "benchmark_clips": args.clips,
-                   "duration_s": list(args.duration_s), "training": DEFAULT_TRAINING,
+                   "duration_s": list(args.duration_s), "training": training,
                    "checkpoint_bytes": Path(args.asset).stat().st_size})
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(result, indent=2))

@@ -84,3 +84,17 @@ def test_two_process_ddp_run(tmp_path):
     assert ckpt["preset"] == "robot" and ckpt["config"]["width"] == 32
     with open(tmp_path / "run" / "log.csv") as f:
         assert [r["stage"] for r in csv.DictReader(f)] == ["1", "2"]
+
+
+def test_stage_one_fit_term_is_l1_or_squared_error():
+    with pytest.raises(InputError, match="reconstruction"):
+        TrainConfig(reconstruction="huber")
+    weights = {}
+    for fit in ("l1", "mse"):
+        config = TrainConfig(model=TINY, stage1_epochs=1, stage2_epochs=0, batch_size=16, stride_frames=8,
+                             reconstruction=fit, lambda_reconstruction=10.0)
+        trainer = Trainer(toy_dataset(), config, progress=False)
+        trainer.validate = lambda: {}
+        weights[fit] = trainer.run().coarse.decoder.expression_head.weight.detach().clone()
+        assert np.isfinite(trainer.history[-1]["train_l1"]) and trainer.history[-1]["train_l1"] > 0  # L1 either way
+    assert not torch.equal(weights["l1"], weights["mse"])

@@ -51,6 +51,8 @@ class TrainConfig:
     stage2_lr: float = 2e-4
     warmup_fraction: float = 0.1
     weight_decay: float = 1e-4
+    reconstruction: str = "l1"  # stage I's fit term: "l1" (the paper's) or "mse" (squared error, the authors' code)
+    lambda_reconstruction: float = 1.0
     lambda_velocity: float = 1.0
     lambda_boundary: float = 5.0
     lambda_adversarial: float = 0.5
@@ -65,6 +67,10 @@ class TrainConfig:
         if unknown:
             raise InputError(f"training config: unknown fields {', '.join(unknown)}")
         return cls(**d)
+
+    def __post_init__(self):
+        if self.reconstruction not in ("l1", "mse"):
+            raise InputError(f"training config: reconstruction must be 'l1' or 'mse', got {self.reconstruction!r}")
 
 
 # -- data ------------------------------------------------------------------------------------
@@ -298,7 +304,8 @@ class Trainer:
                 coarse, _, _ = net(audio, history)
                 pred = self.norm.motion_units(coarse.reshape(b, -1, cfg.motion_dim))
                 rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
-                loss = rec + c.lambda_velocity * vel + c.lambda_boundary * bnd
+                fit = rec if c.reconstruction == "l1" else (pred - target).pow(2).sum(-1).mean()
+                loss = c.lambda_reconstruction * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
                 terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
             else:
                 with torch.no_grad():
