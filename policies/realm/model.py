@@ -315,11 +315,16 @@ def _encoder_layer(x: torch.Tensor, p: dict, n: int, t: int) -> torch.Tensor:
 def _trace(fn, *example: torch.Tensor):
     """fn traced into a TorchScript graph with the weights as constants: a few microseconds less per
     op than eager, which at 16 rows is most of the cost. Call it under
-    `torch.jit.optimized_execution(False)`: the profiling executor's passes fail on these graphs.
-    (TorchScript is deprecated; torch.compile measured slower on this path.)"""
+    `torch.jit.optimized_execution(False)`: the profiling executor's passes fail on these graphs."""
+    return _torchscript(torch.jit.trace, fn, example, check_trace=False)
+
+
+def _torchscript(compiler, *args, **kwargs):
+    """compiler(*args, **kwargs) without TorchScript's deprecation warning (TorchScript is deprecated;
+    torch.compile measured slower on these paths)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        return torch.jit.trace(fn, example, check_trace=False)
+        return compiler(*args, **kwargs)
 
 
 def _window_loop(step):
@@ -338,14 +343,7 @@ def _window_loop(step):
             gates.append(out[-1] if len(out) > 1 else history.new_empty(0))
         return torch.stack(motion), torch.stack(gates)
 
-    return _script(loop)
-
-
-def _script(fn):
-    """fn compiled by `torch.jit.script` (calls to traced graphs in it stay single calls)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        return torch.jit.script(fn)
+    return _torchscript(torch.jit.script, loop)  # calls to the traced graph stay single calls
 
 
 def _cached(module: nn.Module, build):
@@ -683,8 +681,7 @@ class GeneratorEval:
     them). `RealmGenerator.fast()` keeps it current."""
 
     def __init__(self, generator: RealmGenerator):
-        self.coarse, self.gated = generator.coarse.fast_rollout(), generator.cfg.gated_fusion
-        self.run = None
+        self.coarse, self.run = generator.coarse.fast_rollout(), None
         if generator.refiner is not None:
             encode, windows, refine = self.coarse.encode, self.coarse.windows, generator.refiner.fast().refine
 
@@ -694,7 +691,7 @@ class GeneratorEval:
                 coarse, gate = windows(scores_w, scores_b, values_out, history)
                 return refine(coarse, speaker, noise), gate, coarse[-1]
 
-            self.run = _script(run)
+            self.run = _torchscript(torch.jit.script, run)
 
     def __call__(self, audio: torch.Tensor, history: torch.Tensor, noise: torch.Tensor | None):
         """Speaker features K x W x F, history W x d_m and eps K x W x C (None without refinement) -> motion
@@ -704,7 +701,7 @@ class GeneratorEval:
             return coarse, gate, coarse[-1]
         with torch.jit.optimized_execution(False):
             motion, gate, last = self.run(audio, history, noise)
-        return motion, gate if self.gated else None, last
+        return motion, gate if self.coarse.gate is not None else None, last
 
 
 class Discriminator(nn.Module):
