@@ -42,7 +42,7 @@ class RealmConfig:
     fusion_ff: int = 128
     decoder_layers: int = 3  # Transformer decoder layers; + 1 LSTM layer = 4 in all
     decoder_ff: int = 128
-    lstm_hidden: int = 128
+    lstm_hidden: int = 96  # runs frame by frame: its width weighs on a window's latency (docs/realm.md)
     refine_channels: int = 96
     refine_ff: int = 192
     se_reduction: int = 4
