@@ -95,24 +95,41 @@ def diagnose(policy: RealmPolicy, dataset, split: str = "test") -> dict:
             "gt_var_share_eye_blink": share("eyeBlink"), "gt_var_share_eye_look": share("eyeLook")}
 
 
+# The blendshapes that `synth.listener_motion` moves in a brow raise or a smile.
+REACTING_BLENDSHAPES = ("browInnerUp", "browOuterUpLeft", "browOuterUpRight", "eyeWideLeft", "eyeWideRight",
+                        "mouthSmileLeft", "mouthSmileRight", "cheekSquintLeft", "cheekSquintRight", "eyeSquintLeft",
+                        "eyeSquintRight")
+
+
 def references(dataset, split: str = "test") -> dict:
     """Model-free reference sequences that show what L1 and variance can reach together on this split:
     holding the first frame; the ground truth itself shifted by half its clip (the truth's variance and
     dynamics exactly, but not in time with the clip); holding the first frame with the truth's blinks and
     gaze shifted by half a clip (what a model gets that predicts everything else perfectly flat and
-    blinks and looks around realistically but, as audio cannot tell it when, out of time)."""
+    blinks and looks around realistically but, as audio cannot tell it when, out of time); and that
+    again with the channels of the brow raises and smiles taken from the truth in time, in full or at
+    half their excursion from the first frame (a model that also predicts the cue-locked reactions)."""
     gt = [np.asarray(c.listener_motion.expression) for c in dataset.clips(split)]
     shifted = [np.roll(g, len(g) // 2, axis=0) for g in gt]
     hold = [np.repeat(g[:1], len(g), axis=0) for g in gt]
-    stochastic = [i for i, n in enumerate(constants.ARKIT_BLENDSHAPES) if n.startswith(("eyeBlink", "eyeLook"))]
-    hold_shifted = []
-    for h, s in zip(hold, shifted):
-        x = h.copy()
-        x[:, stochastic] = s[:, stochastic]
-        hold_shifted.append(x)
-    return {name: {"l1_exp": metrics.l1(seqs, gt), "var_exp": metrics.temporal_variance(seqs)}
-            for name, seqs in (("hold_first_frame", hold), ("ground_truth_shifted_half_clip", shifted),
-                               ("hold_first_frame_with_shifted_blinks_and_gaze", hold_shifted))}
+    names = constants.ARKIT_BLENDSHAPES
+    stochastic = [i for i, n in enumerate(names) if n.startswith(("eyeBlink", "eyeLook"))]
+    reacting = [names.index(n) for n in REACTING_BLENDSHAPES]
+
+    def mix(reaction_share: float) -> list[np.ndarray]:
+        out = []
+        for h, s, g in zip(hold, shifted, gt):
+            x = h.copy()
+            x[:, stochastic] = s[:, stochastic]
+            x[:, reacting] += reaction_share * (g[:, reacting] - h[:, reacting])
+            out.append(x)
+        return out
+
+    seqs = {"hold_first_frame": hold, "ground_truth_shifted_half_clip": shifted,
+            "hold_first_frame_with_shifted_blinks_and_gaze": mix(0.0),
+            "the_same_with_true_brow_raises_and_smiles": mix(1.0),
+            "the_same_with_half_brow_raises_and_smiles": mix(0.5)}
+    return {name: {"l1_exp": metrics.l1(x, gt), "var_exp": metrics.temporal_variance(x)} for name, x in seqs.items()}
 
 
 def reaction_response(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> dict:
