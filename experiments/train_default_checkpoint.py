@@ -2,7 +2,8 @@
 
 Usage:
     python experiments/train_default_checkpoint.py [--work runs/default] [--clips 48] [--seed 0]
-        [--reconstruction l1|mse --reconstruction-weight W --asset OUT.pt --results OUT.json]
+        [--reconstruction l1|mse --reconstruction-weight W --stage1-epochs N --segment-windows K]
+        [--asset OUT.pt --results OUT.json]
 
 Writes the data set and run folder under --work, copies the trained generator to
 assets/realm_robot.pt, and evaluates it against a mean-listener baseline on the synthetic test
@@ -166,6 +167,9 @@ def main() -> int:
     parser.add_argument("--reconstruction", choices=["l1", "mse"], default="l1",
                         help="stage I's fit term: l1 (the paper's, the default checkpoint's) or mse (squared error)")
     parser.add_argument("--reconstruction-weight", type=float, default=1.0, help="its weight (lambda_reconstruction)")
+    parser.add_argument("--stage1-epochs", type=int, default=DEFAULT_TRAINING["stage1_epochs"], help="stage-I epochs")
+    parser.add_argument("--segment-windows", type=int, default=DEFAULT_TRAINING["segment_windows"],
+                        help="K, windows rolled out per training segment")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     work = Path(args.work)
@@ -187,8 +191,8 @@ def main() -> int:
             tmp.write_text(json.dumps(result, indent=2))
         print(json.dumps(result, indent=2))
         return 0
-    training = {**DEFAULT_TRAINING, "reconstruction": args.reconstruction,
-                "lambda_reconstruction": args.reconstruction_weight}
+    training = {**DEFAULT_TRAINING, "stage1_epochs": args.stage1_epochs, "segment_windows": args.segment_windows,
+                "reconstruction": args.reconstruction, "lambda_reconstruction": args.reconstruction_weight}
     config = TrainConfig.from_dict({**training, "seed": args.seed})
     trainer = Trainer(dataset, config, run_dir, resume=args.resume, threads=args.threads)
     trainer.run()
