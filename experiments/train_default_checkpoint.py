@@ -32,9 +32,13 @@ from realm_sim.datasets import open_dataset  # noqa: E402
 from policies.realm import RealmPolicy  # noqa: E402
 from policies.realm.train import TrainConfig, Trainer  # noqa: E402
 
-# The default checkpoint's training settings (everything else as TrainConfig's defaults).
-DEFAULT_TRAINING = {"stage1_epochs": 12, "stage2_epochs": 9, "batch_size": 32, "stride_frames": 16,
-                    "segment_windows": 4, "seed_history_prob": 0.5}
+# The default checkpoint's training settings (everything else as TrainConfig's defaults). Stage I's fit
+# term is the squared error x10, not the paper's L1: with L1 the coarse pathway never learns this
+# benchmark's cue-locked reactions (docs/BENCHMARKS.md, REALM); 8-window segments keep its long
+# rollouts from drifting.
+DEFAULT_TRAINING = {"stage1_epochs": 30, "stage2_epochs": 9, "batch_size": 32, "stride_frames": 16,
+                    "segment_windows": 8, "seed_history_prob": 0.5, "reconstruction": "mse",
+                    "lambda_reconstruction": 10.0}
 
 
 def evaluate(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> dict:
@@ -164,9 +168,10 @@ def main() -> int:
     parser.add_argument("--evaluate-only", action="store_true",
                         help="re-evaluate --asset on the benchmark in --work and update --results")
     parser.add_argument("--results", default=str(ROOT / "experiments" / "results" / "default_checkpoint.json"))
-    parser.add_argument("--reconstruction", choices=["l1", "mse"], default="l1",
-                        help="stage I's fit term: l1 (the paper's, the default checkpoint's) or mse (squared error)")
-    parser.add_argument("--reconstruction-weight", type=float, default=1.0, help="its weight (lambda_reconstruction)")
+    parser.add_argument("--reconstruction", choices=["l1", "mse"], default=DEFAULT_TRAINING["reconstruction"],
+                        help="stage I's fit term: mse (squared error, the default checkpoint's) or l1 (the paper's)")
+    parser.add_argument("--reconstruction-weight", type=float, default=DEFAULT_TRAINING["lambda_reconstruction"],
+                        help="its weight (lambda_reconstruction)")
     parser.add_argument("--stage1-epochs", type=int, default=DEFAULT_TRAINING["stage1_epochs"], help="stage-I epochs")
     parser.add_argument("--segment-windows", type=int, default=DEFAULT_TRAINING["segment_windows"],
                         help="K, windows rolled out per training segment")

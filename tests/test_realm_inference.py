@@ -163,8 +163,9 @@ def test_default_checkpoint_beats_the_mean_listener(default_checkpoint_run):
 
 
 @pytest.mark.xfail(strict=True, reason="known gap (docs/BENCHMARKS.md, REALM): the default checkpoint's "
-                   "expression variance is about 1% of the ground truth's: its L1-trained coarse rollout does "
-                   "not react to the speaker's cues and the refinement adds almost no blinks or gaze shifts")
+                   "expression variance is a third to a half of the ground truth's: its coarse rollout reacts to the "
+                   "cues and blinks at a third of the truth's variance, but the refinement adds no blinks or "
+                   "gaze shifts of its own")
 def test_default_checkpoint_expression_variance_within_25_percent(default_checkpoint_run):
     _, pred, _, gt = default_checkpoint_run
     var_p, var_g = metrics.temporal_variance(pred), metrics.temporal_variance(gt)
