@@ -48,7 +48,8 @@ from realm_sim import constants, synth  # noqa: E402
 from realm_sim.atomic import atomic_path  # noqa: E402
 from realm_sim.datasets import open_dataset  # noqa: E402
 from policies.realm.model import CoarseModel, RealmConfig, ReactiveFusion  # noqa: E402
-from policies.realm.train import clip_arrays, coarse_losses, fit_normalization, split_clips  # noqa: E402
+from policies.realm.train import (clip_arrays, coarse_losses, fit_normalization, split_clips,  # noqa: E402
+                                  squared_error)
 
 W, LAG, STRIDE = 16, 8, 4
 D_X = len(constants.ARKIT_BLENDSHAPES)
@@ -163,7 +164,7 @@ def run(name: str, data, steps: int, batch: int = 64, seed: int = 0, alibi_slope
         pred = norm.motion_units(net(norm.audio(audio[idx]), history))
         rec, vel, bnd = coarse_losses(pred, m[:, W:], m[:, W - 1:W], norm)
         if reconstruction == "mse":
-            rec = (pred - m[:, W:]).pow(2).sum(-1).mean()
+            rec = squared_error(pred, m[:, W:])
         loss = reconstruction_weight * rec + vel + 5.0 * bnd
         opt.zero_grad()
         loss.backward()

@@ -100,12 +100,6 @@ def diagnose(policy: RealmPolicy, dataset, split: str = "test") -> dict:
             "gt_var_share_eye_blink": share("eyeBlink"), "gt_var_share_eye_look": share("eyeLook")}
 
 
-# The blendshapes that `synth.listener_motion` moves in a brow raise or a smile.
-REACTING_BLENDSHAPES = ("browInnerUp", "browOuterUpLeft", "browOuterUpRight", "eyeWideLeft", "eyeWideRight",
-                        "mouthSmileLeft", "mouthSmileRight", "cheekSquintLeft", "cheekSquintRight", "eyeSquintLeft",
-                        "eyeSquintRight")
-
-
 def references(dataset, split: str = "test") -> dict:
     """Model-free reference sequences that show what L1 and variance can reach together on this split:
     holding the first frame; the ground truth itself shifted by half its clip (the truth's variance and
@@ -119,7 +113,7 @@ def references(dataset, split: str = "test") -> dict:
     hold = [np.repeat(g[:1], len(g), axis=0) for g in gt]
     names = constants.ARKIT_BLENDSHAPES
     stochastic = [i for i, n in enumerate(names) if n.startswith(("eyeBlink", "eyeLook"))]
-    reacting = [names.index(n) for n in REACTING_BLENDSHAPES]
+    reacting = [names.index(n) for n in synth.REACTING_BLENDSHAPES]
 
     def mix(reaction_share: float) -> list[np.ndarray]:
         out = []

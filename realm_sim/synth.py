@@ -333,6 +333,10 @@ def blink_schedule(rng: np.random.Generator, rate_bpm: float, duration_s: float,
 # (motion block, column in that block, sign); a nod dips the head's pitch.
 REACTION_CHANNELS = {"brow_raise": ("expression", B["browInnerUp"], 1.0),
                      "smile": ("expression", B["mouthSmileLeft"], 1.0), "nod": ("pose", 0, -1.0)}
+# Every blendshape that `listener_motion` moves in a brow raise or a smile.
+REACTING_BLENDSHAPES = ("browInnerUp", "browOuterUpLeft", "browOuterUpRight", "eyeWideLeft", "eyeWideRight",
+                        "mouthSmileLeft", "mouthSmileRight", "cheekSquintLeft", "cheekSquintRight", "eyeSquintLeft",
+                        "eyeSquintRight")
 
 
 def listener_motion(rng: np.random.Generator, lst: Listener, cues: list[tuple[int, str]], frames: int,

@@ -134,6 +134,11 @@ def coarse_losses(pred: torch.Tensor, target: torch.Tensor, last: torch.Tensor, 
     return rec, velocity, boundary
 
 
+def squared_error(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Stage I's alternative fit term in data units: squared error summed over dimensions, mean over frames."""
+    return (pred - target).pow(2).sum(-1).mean()
+
+
 def lr_lambda(total_steps: int, warmup_fraction: float):
     warmup = max(1, int(round(total_steps * warmup_fraction)))
 
@@ -304,7 +309,7 @@ class Trainer:
                 coarse, _, _ = net(audio, history)
                 pred = self.norm.motion_units(coarse.reshape(b, -1, cfg.motion_dim))
                 rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
-                fit = rec if c.reconstruction == "l1" else (pred - target).pow(2).sum(-1).mean()
+                fit = rec if c.reconstruction == "l1" else squared_error(pred, target)
                 loss = c.lambda_reconstruction * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
                 terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
             else:
