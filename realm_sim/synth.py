@@ -443,14 +443,21 @@ def plan_splits(config: SynthConfig) -> list[tuple[str, str, int]]:
     return plan
 
 
+def _speaker_side(config: SynthConfig, index: int, speaker: Speaker) -> tuple:
+    """(rng, frames, timeline, samples, speaker blendshapes, speaker head) of clip `index`, the rng left
+    where the listener's motion draws from it."""
+    rng = np.random.default_rng([config.seed, index])
+    frames = int(round(rng.uniform(*config.duration_s) * config.fps))
+    timeline = speaker_timeline(rng, speaker, frames, config.fps)
+    samples, env = synthesize_speech(rng, speaker, timeline, frames, config.fps, config.sample_rate_hz)
+    spk_x, spk_r = speaker_motion(rng, speaker, timeline, env, frames, config.fps)
+    return rng, frames, timeline, samples, spk_x, spk_r
+
+
 def generate_clip(config: SynthConfig, index: int, speaker: Speaker, listener: Listener) -> dict:
     """One clip's arrays and truth, drawn from the rng seeded by (seed, index)."""
-    rng = np.random.default_rng([config.seed, index])
-    fps, sr = config.fps, config.sample_rate_hz
-    frames = int(round(rng.uniform(*config.duration_s) * fps))
-    timeline = speaker_timeline(rng, speaker, frames, fps)
-    samples, env = synthesize_speech(rng, speaker, timeline, frames, fps, sr)
-    spk_x, spk_r = speaker_motion(rng, speaker, timeline, env, frames, fps)
+    rng, frames, timeline, samples, spk_x, spk_r = _speaker_side(config, index, speaker)
+    fps = config.fps
     lst_x, lst_r, reactions, blinks = listener_motion(rng, listener, timeline["cues"], frames, fps,
                                                       config.lag_frames)
     duration_s = frames / fps
@@ -465,6 +472,17 @@ def generate_clip(config: SynthConfig, index: int, speaker: Speaker, listener: L
         "blink_duration_ms": 1000.0 * float(np.mean([b["duration_s"] for b in blinks])) if blinks else None,
     }
     return {"samples": samples, "speaker": (spk_x, spk_r), "listener": (lst_x, lst_r), "truth": truth}
+
+
+def redraw_listener(config: SynthConfig, index: int, speaker: Speaker, listener: Listener, draws: int,
+                    seed: int = 0) -> np.ndarray:
+    """Blendshapes (draws x T x 52) of clip `index`'s listener drawn anew `draws` times against the same
+    speaker (timeline, cues, lag): samples of the listener's distribution given everything the speaker
+    does, the clip's own listener motion being one more. Draw d uses the rng seeded (config.seed, index,
+    seed, d)."""
+    _, frames, timeline, *_ = _speaker_side(config, index, speaker)
+    return np.stack([listener_motion(np.random.default_rng([config.seed, index, seed, d]), listener, timeline["cues"],
+                                     frames, config.fps, config.lag_frames)[0] for d in range(draws)])
 
 
 def write_clip(folder: Path, clip: dict, config: SynthConfig) -> None:

@@ -98,3 +98,23 @@ def test_twin_plausibility(work):
     assert len(data["methods"]) == 6
     for r in data["methods"].values():
         assert finite(r["rmse_mean"]) and r["limit_violations"] == 0 and r["rate_violations"] == 0
+
+
+def test_default_checkpoint_oracle_references(tmp_path):
+    """The benchmark's own listener redrawn: the median beats one draw on L1, a draw has the truth's variance."""
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        from train_default_checkpoint import oracle_references
+    finally:
+        sys.path.remove(str(EXPERIMENTS))
+    from realm_sim import metrics, synth
+    from realm_sim.datasets import open_dataset
+    synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(8.0, 10.0)), tmp_path / "d")
+    dataset = open_dataset(tmp_path / "d")
+    ref = oracle_references(dataset, "test", draws=6)
+    truth_var = metrics.temporal_variance([c.listener_motion.expression for c in dataset.clips("test")])
+    assert ref["conditional_median"]["l1_exp"] < ref["sample"]["l1_exp"]
+    assert ref["conditional_mean"]["var_exp"] < ref["sample"]["var_exp"]
+    assert 0.5 * truth_var < ref["sample"]["var_exp"] < 2.0 * truth_var
+    hybrid = ref["median_with_sampled_blinks_and_gaze"]
+    assert ref["conditional_median"]["l1_exp"] < hybrid["l1_exp"] < ref["sample"]["l1_exp"]

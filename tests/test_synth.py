@@ -105,3 +105,19 @@ def test_cli_synth_prints_summary_and_refuses_bad_input(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
     assert cli.main(["dataset", "info", str(out)]) == 0
     assert '"layout": "synthetic"' in capsys.readouterr().out
+
+
+def test_redraw_listener_keeps_the_speaker_and_draws_the_listener_anew(tmp_path):
+    cfg = synth.SynthConfig(clips=3, seed=0, duration_s=(8.0, 10.0))
+    synth.generate_dataset(cfg, tmp_path / "d")
+    speakers, listeners = synth.identities(cfg.seed)
+    index, (clip_id, split, li) = 1, synth.plan_splits(cfg)[1]
+    truth = load_motion_npz(tmp_path / "d" / split / clip_id / "listener.npz").blendshapes
+    draws = synth.redraw_listener(cfg, index, synth.clip_speaker(cfg.seed, index, speakers), listeners[li], 3)
+    again = synth.redraw_listener(cfg, index, synth.clip_speaker(cfg.seed, index, speakers), listeners[li], 3)
+    assert draws.shape == (3,) + truth.shape and np.array_equal(draws, again)
+    assert draws.min() >= 0.0 and draws.max() <= 1.0
+    blink = constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")
+    assert not np.allclose(draws[0], draws[1]) and not np.allclose(draws[0, :, blink], truth[:, blink])
+    close = constants.ARKIT_BLENDSHAPES.index("mouthClose")  # a constant of every listener
+    assert np.allclose(draws[:, :, close], truth[:, close])
