@@ -67,11 +67,18 @@ def diagnose(policy: RealmPolicy, dataset, split: str = "test") -> dict:
     """Expression variance of the coarse pathway alone: rolled out on its own output (as `generate`), and fed
     the ground truth's previous window as history ("teacher-forced", which inference never has), beside that
     of the ground truth's last frame before each window held through the window (what a pathway that only
-    holds its history gives when teacher-forced)."""
+    holds its history gives when teacher-forced). And how much the output depends on the refinement's noise:
+    per frame and channel the standard deviation of `generate` over 8 seeds, averaged ("noise_std_exp"),
+    beside the temporal standard deviation of the 8 seeds' mean, averaged over channels and clips."""
     model, w, d_x = policy.model, policy.cfg.window, policy.cfg.expression_dim
-    rollout, forced, held, gt = [], [], [], []
+    rollout, forced, held, gt, noise_std, motion_std = [], [], [], [], [], []
     for clip in dataset.clips(split):
         m = clip.listener_motion
+        first = type(m)(m.expression[:1], m.pose[:1], m.fps, m.names)
+        seeds = np.stack([policy.generate(clip.speaker_features, clip.fps, history=first, seed=s).expression
+                          for s in range(8)])
+        noise_std.append(seeds.std(axis=0).mean())
+        motion_std.append(seeds.mean(axis=0).std(axis=0).mean())
         audio, t = policy.audio_tensor(clip.speaker_features)
         truth = np.concatenate([m.expression, m.pose], axis=1)
         truth = policy.norm.motion(torch.as_tensor(np.concatenate(
@@ -97,7 +104,8 @@ def diagnose(policy: RealmPolicy, dataset, split: str = "test") -> dict:
             "coarse_rollout_l1_exp": metrics.l1(rollout, gt),
             "coarse_rollout_fid_dfm_exp": metrics.fid_delta_fm(rollout, gt)[0],
             "expression_channels_at_std_floor": int((policy.norm.motion_std[:d_x] <= 1.001e-3).sum()),
-            "gt_var_share_eye_blink": share("eyeBlink"), "gt_var_share_eye_look": share("eyeLook")}
+            "gt_var_share_eye_blink": share("eyeBlink"), "gt_var_share_eye_look": share("eyeLook"),
+            "noise_std_exp": float(np.mean(noise_std)), "seed_mean_temporal_std_exp": float(np.mean(motion_std))}
 
 
 def references(dataset, split: str = "test") -> dict:
