@@ -139,38 +139,50 @@ def references(dataset, split: str = "test") -> dict:
     return {name: {"l1_exp": metrics.l1(x, gt), "var_exp": metrics.temporal_variance(x)} for name, x in seqs.items()}
 
 
-def oracle_references(dataset, split: str = "test", draws: int = 16) -> dict:
+def oracle_references(policy: RealmPolicy, dataset, split: str = "test", draws: int = 16, seed: int = 0) -> dict:
     """What the benchmark's own generator reaches on L1 and variance: each clip's listener redrawn `draws`
-    times against the same speaker (synth.redraw_listener), i.e. exact samples of the listener's
-    distribution given the speaker and the listener's identity, which no model is told. "sample": one
-    draw (L1 and var averaged over draws); "conditional_mean" and "conditional_median": the per-frame
-    mean and median of the draws (the squared error's and L1's optimal predictions); "median_with_sampled_
-    blinks_and_gaze": the median with one draw's blink and gaze channels (averaged over draws)."""
+    times against the same speaker (synth.redraw_listener), i.e. exact samples of the listener's motion
+    given the speaker and the listener's identity, which no model is told. "sample": one draw;
+    "conditional_mean" and "conditional_median": the per-frame mean and median of the draws (the squared
+    error's and L1's optimal predictions); then the median with one draw's blink channels, with its gaze
+    channels too at half or full excursion from the median; and the policy's own output (seeded as in
+    `evaluate`) with one draw's blink channels, what a refinement that blinks exactly as the generator
+    does would give it. Figures over draws are averaged."""
     meta = json.loads((Path(dataset.root) / "dataset.json").read_text())
     generator = {k: v for k, v in meta["generator"].items() if k != "version"}
     config = synth.SynthConfig(**{**generator, "duration_s": tuple(generator["duration_s"])})
     speakers, listeners = synth.identities(config.seed)
     plan = {clip_id: (index, li) for index, (clip_id, _, li) in enumerate(synth.plan_splits(config))}
     names = constants.ARKIT_BLENDSHAPES
-    stochastic = np.array([n.startswith(("eyeBlink", "eyeLook")) for n in names])
-    gt, redrawn = [], []
-    for clip in dataset.clips(split):
+    blink = np.array([n.startswith("eyeBlink") for n in names])
+    gaze = np.array([n.startswith("eyeLook") for n in names])
+    gt, redrawn, realm = [], [], []
+    for i, clip in enumerate(dataset.clips(split)):
         index, li = plan[clip.clip_id]
-        gt.append(np.asarray(clip.listener_motion.expression, np.float64))
+        m = clip.listener_motion
+        gt.append(np.asarray(m.expression, np.float64))
         redrawn.append(synth.redraw_listener(config, index, synth.clip_speaker(config.seed, index, speakers),
                                              listeners[li], draws))
+        history = type(m)(m.expression[:1], m.pose[:1], m.fps, m.names)
+        realm.append(policy.generate(clip.speaker_features, clip.fps, history=history, seed=seed + i).expression)
     medians = [np.median(r, axis=0) for r in redrawn]
 
-    def scores(per_draw) -> dict:
-        l1s, variances = zip(*[(metrics.l1(x, gt), metrics.temporal_variance(x)) for x in per_draw])
+    def scores(mix) -> dict:  # mix(draw, clip number) -> sequence, for every draw of every clip
+        l1s, variances = zip(*[(metrics.l1(x, gt), metrics.temporal_variance(x)) for x in
+                               [[mix(r[d], i) for i, r in enumerate(redrawn)] for d in range(draws)]])
         return {"l1_exp": float(np.mean(l1s)), "var_exp": float(np.mean(variances))}
 
+    def median_with(gaze_share: float):
+        return lambda x, i: np.where(blink, x, np.where(gaze, medians[i] + gaze_share * (x - medians[i]), medians[i]))
+
     return {"draws": draws,
-            "sample": scores([[r[d] for r in redrawn] for d in range(draws)]),
-            "conditional_mean": scores([[r.mean(axis=0) for r in redrawn]]),
-            "conditional_median": scores([medians]),
-            "median_with_sampled_blinks_and_gaze": scores([[np.where(stochastic, r[d], m) for r, m in
-                                                            zip(redrawn, medians)] for d in range(draws)])}
+            "sample": scores(lambda x, i: x),
+            "conditional_mean": scores(lambda x, i: redrawn[i].mean(axis=0)),
+            "conditional_median": scores(lambda x, i: medians[i]),
+            "median_with_sampled_blinks": scores(median_with(0.0)),
+            "median_with_sampled_blinks_and_half_gaze": scores(median_with(0.5)),
+            "median_with_sampled_blinks_and_gaze": scores(median_with(1.0)),
+            "realm_with_sampled_blinks": scores(lambda x, i: np.where(blink, x, realm[i]))}
 
 
 def reaction_response(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> dict:
@@ -227,7 +239,7 @@ def main() -> int:
         result = {**(json.loads(out.read_text()) if out.is_file() else {}),
                   **evaluate(policy, dataset, "test", seed=args.seed),
                   "diagnosis": diagnose(policy, dataset, "test"), "references": references(dataset, "test"),
-                  "oracle_references": oracle_references(dataset, "test"),
+                  "oracle_references": oracle_references(policy, dataset, "test", seed=args.seed),
                   "reaction_response": reaction_response(policy, dataset, "test", seed=args.seed)}
         with atomic_path(out) as tmp:
             tmp.write_text(json.dumps(result, indent=2))
@@ -245,7 +257,7 @@ def main() -> int:
     result = evaluate(policy, dataset, "test", seed=args.seed)
     result["diagnosis"] = diagnose(policy, dataset, "test")
     result["references"] = references(dataset, "test")
-    result["oracle_references"] = oracle_references(dataset, "test")
+    result["oracle_references"] = oracle_references(policy, dataset, "test", seed=args.seed)
     result["reaction_response"] = reaction_response(policy, dataset, "test", seed=args.seed)
     result.update({"data_seconds": round(data_s, 1), "train_seconds": round(train_s, 1),
                    "threads": args.threads, "train_segments": len(trainer.train_data), "benchmark_clips": args.clips,

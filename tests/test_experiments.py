@@ -101,20 +101,24 @@ def test_twin_plausibility(work):
 
 
 def test_default_checkpoint_oracle_references(tmp_path):
-    """The benchmark's own listener redrawn: the median beats one draw on L1, a draw has the truth's variance."""
+    """The benchmark's own listener redrawn: the median beats one draw on L1, a draw has about the truth's
+    variance, and mixes of the two lie between them."""
     sys.path.insert(0, str(EXPERIMENTS))
     try:
         from train_default_checkpoint import oracle_references
     finally:
         sys.path.remove(str(EXPERIMENTS))
+    from policies.realm import RealmPolicy
     from realm_sim import metrics, synth
     from realm_sim.datasets import open_dataset
     synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(8.0, 10.0)), tmp_path / "d")
     dataset = open_dataset(tmp_path / "d")
-    ref = oracle_references(dataset, "test", draws=6)
+    ref = oracle_references(RealmPolicy.load(), dataset, "test", draws=6)
     truth_var = metrics.temporal_variance([c.listener_motion.expression for c in dataset.clips("test")])
-    assert ref["conditional_median"]["l1_exp"] < ref["sample"]["l1_exp"]
-    assert ref["conditional_mean"]["var_exp"] < ref["sample"]["var_exp"]
-    assert 0.5 * truth_var < ref["sample"]["var_exp"] < 2.0 * truth_var
-    hybrid = ref["median_with_sampled_blinks_and_gaze"]
-    assert ref["conditional_median"]["l1_exp"] < hybrid["l1_exp"] < ref["sample"]["l1_exp"]
+    l1 = {k: v["l1_exp"] for k, v in ref.items() if k != "draws"}
+    var = {k: v["var_exp"] for k, v in ref.items() if k != "draws"}
+    assert 0.5 * truth_var < var["sample"] < 2.0 * truth_var and var["conditional_mean"] < var["sample"]
+    assert l1["conditional_median"] < l1["median_with_sampled_blinks"] < l1["median_with_sampled_blinks_and_half_gaze"]
+    assert l1["median_with_sampled_blinks_and_half_gaze"] < l1["median_with_sampled_blinks_and_gaze"] < l1["sample"]
+    assert var["conditional_median"] < var["median_with_sampled_blinks"] < var["median_with_sampled_blinks_and_gaze"]
+    assert all(math.isfinite(v) for v in list(l1.values()) + list(var.values()))
