@@ -2,7 +2,8 @@
 
 Usage:
     python experiments/train_default_checkpoint.py [--work runs/default] [--clips 48] [--seed 0]
-        [--reconstruction l1|mse --reconstruction-weight W --stage1-epochs N --segment-windows K]
+        [--reconstruction l1|mse --reconstruction-weight W --stage1-epochs N --l1-finetune-epochs N
+         --segment-windows K]
         [--asset OUT.pt --results OUT.json]
 
 Writes the data set and run folder under --work, copies the trained generator to
@@ -32,12 +33,12 @@ from realm_sim.datasets import open_dataset  # noqa: E402
 from policies.realm import RealmPolicy  # noqa: E402
 from policies.realm.train import TrainConfig, Trainer  # noqa: E402
 
-# The default checkpoint's training settings (everything else as TrainConfig's defaults). Stage I's fit
-# term is the squared error x10, not the paper's L1: with L1 the coarse pathway never learns this
-# benchmark's cue-locked reactions (docs/BENCHMARKS.md, REALM); 8-window segments keep its long
-# rollouts from drifting.
-DEFAULT_TRAINING = {"stage1_epochs": 30, "stage2_epochs": 9, "batch_size": 32, "stride_frames": 16,
-                    "segment_windows": 8, "seed_history_prob": 0.5, "reconstruction": "mse",
+# The default checkpoint's training settings (everything else as TrainConfig's defaults). Stage I fits
+# with the squared error x10 first, not the paper's L1: with L1 from the start the coarse pathway never
+# learns this benchmark's cue-locked reactions (docs/BENCHMARKS.md, REALM); it is then fine-tuned with
+# the paper's L1. 8-window segments keep its long rollouts from drifting.
+DEFAULT_TRAINING = {"stage1_epochs": 24, "l1_finetune_epochs": 6, "stage2_epochs": 9, "batch_size": 32,
+                    "stride_frames": 16, "segment_windows": 8, "seed_history_prob": 0.5, "reconstruction": "mse",
                     "lambda_reconstruction": 10.0}
 
 
@@ -221,6 +222,8 @@ def main() -> int:
     parser.add_argument("--reconstruction-weight", type=float, default=DEFAULT_TRAINING["lambda_reconstruction"],
                         help="its weight (lambda_reconstruction)")
     parser.add_argument("--stage1-epochs", type=int, default=DEFAULT_TRAINING["stage1_epochs"], help="stage-I epochs")
+    parser.add_argument("--l1-finetune-epochs", type=int, default=DEFAULT_TRAINING["l1_finetune_epochs"],
+                        help="stage-I epochs with the paper's L1 after them")
     parser.add_argument("--segment-windows", type=int, default=DEFAULT_TRAINING["segment_windows"],
                         help="K, windows rolled out per training segment")
     args = parser.parse_args()
@@ -245,7 +248,8 @@ def main() -> int:
             tmp.write_text(json.dumps(result, indent=2))
         print(json.dumps(result, indent=2))
         return 0
-    training = {**DEFAULT_TRAINING, "stage1_epochs": args.stage1_epochs, "segment_windows": args.segment_windows,
+    training = {**DEFAULT_TRAINING, "stage1_epochs": args.stage1_epochs, "l1_finetune_epochs": args.l1_finetune_epochs,
+                "segment_windows": args.segment_windows,
                 "reconstruction": args.reconstruction, "lambda_reconstruction": args.reconstruction_weight}
     config = TrainConfig.from_dict({**training, "seed": args.seed})
     trainer = Trainer(dataset, config, run_dir, resume=args.resume, threads=args.threads)

@@ -67,6 +67,29 @@ def test_resume_is_bit_exact_across_the_stage_boundary(tmp_path):
     assert rows[0]["val_l1_exp"] != ""
 
 
+def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
+    config = TrainConfig(model=TINY, stage1_epochs=1, l1_finetune_epochs=1, stage2_epochs=1, batch_size=8,
+                         stride_frames=8, reconstruction="mse", lambda_reconstruction=10.0)
+    full = Trainer(toy_dataset(), config, tmp_path / "full", progress=False)
+    full.run()
+    for stop in (1, 2):  # stop at the end of stage I, then at the end of the fine-tuning
+        part = Trainer(toy_dataset(), config, tmp_path / "part", resume=stop > 1, progress=False)
+        part.run(stop_after=stop)
+        assert part.phase == stop  # the next phase's optimiser is what the checkpoint holds
+    resumed = Trainer(toy_dataset(), config, tmp_path / "part", resume=True, progress=False)
+    assert resumed.epoch == 2 and resumed.phase == 2 and resumed.stage == 2
+    resumed.run()
+    a, b = read_checkpoint(tmp_path / "full" / "checkpoint.pt"), read_checkpoint(tmp_path / "part" / "checkpoint.pt")
+    for name in a["generator"]:
+        assert torch.equal(a["generator"][name], b["generator"][name]), name
+    with open(tmp_path / "full" / "log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["stage"] for r in rows] == ["1", "1", "2"]
+    mse, l1 = ({k: float(r[k]) for k in ("train_loss", "train_l1", "train_velocity", "train_boundary")} for r in rows[:2])
+    assert l1["train_loss"] == pytest.approx(l1["train_l1"] + l1["train_velocity"] + 5.0 * l1["train_boundary"], rel=1e-4)
+    assert mse["train_loss"] != pytest.approx(mse["train_l1"] + mse["train_velocity"] + 5.0 * mse["train_boundary"], rel=1e-2)
+
+
 def test_two_process_ddp_run(tmp_path):
     data = tmp_path / "data"
     subprocess.run([sys.executable, "-m", "realm_sim", "dataset", "synth", "--out", str(data), "--clips", "6",

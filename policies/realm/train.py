@@ -1,5 +1,8 @@
 """REALM training: stage I (coarse: L1 + velocity + boundary), stage II (refinement: L1 + LSGAN), DDP-ready.
 
+Stage I may fit with the squared error instead of L1 and then be fine-tuned with the paper's L1 for
+`l1_finetune_epochs` more epochs (a fresh AdamW and schedule at `finetune_lr`) before stage II.
+
 Samples are segments of W history frames followed by K windows of W target frames, cut from
 the training clips; each is rolled out window by window on the model's own coarse output, as at
 inference. Losses are computed in data units with the paper's definitions (sums over dimensions,
@@ -53,6 +56,8 @@ class TrainConfig:
     weight_decay: float = 1e-4
     reconstruction: str = "l1"  # stage I's fit term: "l1" (the paper's) or "mse" (squared error, the authors' code)
     lambda_reconstruction: float = 1.0
+    l1_finetune_epochs: int = 0  # after stage I, more stage-I epochs with the paper's L1 (weight 1), fresh AdamW
+    finetune_lr: float = 2e-4
     lambda_velocity: float = 1.0
     lambda_boundary: float = 5.0
     lambda_adversarial: float = 0.5
@@ -177,7 +182,7 @@ class Trainer:
                                      "pose_dim": first[1].shape[1] - d_x})
         check_clips(train + list(val), cfg)
         self.cfg = cfg
-        self.total = config.stage1_epochs + (config.stage2_epochs if cfg.refinement else 0)
+        self.total = config.stage1_epochs + config.l1_finetune_epochs + (config.stage2_epochs if cfg.refinement else 0)
         self.norm = fit_normalization(train).to(self.device)
         w, k = cfg.window, config.segment_windows
         self.train_data = TensorDataset(*segments(train, w, k, config.stride_frames))
@@ -185,7 +190,7 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.model = RealmGenerator(cfg).to(self.device)
         self.disc = Discriminator(cfg).to(self.device) if cfg.refinement else None
-        self.epoch, self.stage = 0, 1
+        self.epoch, self.stage, self.phase = 0, 1, 0
         self.history: list[dict] = []  # this process's per-epoch rows (what log.csv holds)
         self.opt = self.sched = self.opt_d = self.sched_d = None
         self._new_optimizers()
@@ -203,15 +208,23 @@ class Trainer:
         per_rank = math.ceil(len(self.train_data) / self.world)
         return math.ceil(per_rank / max(1, self.config.batch_size // self.world))
 
+    def _phase_starts(self) -> tuple[int, int]:
+        """First epochs of the L1 fine-tuning (phase 1) and of stage II (phase 2); phase 0 is stage I."""
+        c = self.config
+        return c.stage1_epochs, c.stage1_epochs + c.l1_finetune_epochs
+
     def _new_optimizers(self) -> None:
         c = self.config
-        self.stage = 1 if self.epoch < c.stage1_epochs else 2
-        epochs = c.stage1_epochs if self.stage == 1 else c.stage2_epochs
+        finetune, stage2 = self._phase_starts()
+        self.phase = 0 if self.epoch < finetune else 1 if self.epoch < stage2 else 2
+        self.stage = 1 if self.phase < 2 else 2
+        epochs, lr = [(c.stage1_epochs, c.stage1_lr), (c.l1_finetune_epochs, c.finetune_lr),
+                      (c.stage2_epochs, c.stage2_lr)][self.phase]
         total = epochs * self.steps_per_epoch()
         def adamw(params, lr):
             return torch.optim.AdamW(params, lr=lr, betas=(0.9, 0.999), weight_decay=c.weight_decay)
         if self.stage == 1:
-            self.opt = adamw(self.model.coarse.parameters(), c.stage1_lr)
+            self.opt = adamw(self.model.coarse.parameters(), lr)
             self.opt_d = self.sched_d = None
         else:
             self.opt = adamw(self.model.refiner.parameters(), c.stage2_lr)
@@ -222,7 +235,7 @@ class Trainer:
     # files -------------------------------------------------------------------------------------
     def _state(self) -> dict:
         payload = generator_payload(self.model, self.norm, self.preset, self.fps, self.names)
-        payload.update({"epoch": self.epoch, "stage": self.stage, "train_config": asdict(self.config),
+        payload.update({"epoch": self.epoch, "stage": self.stage, "phase": self.phase, "train_config": asdict(self.config),
                         "optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict()})
         if self.disc is not None:
             payload["discriminator"] = self.disc.state_dict()
@@ -244,7 +257,7 @@ class Trainer:
         if self.epoch >= self.total:
             return
         self._new_optimizers()
-        if self.stage == int(data["stage"]):
+        if self.phase == int(data["phase"]):
             self.opt.load_state_dict(data["optimizer"])
             self.sched.load_state_dict(data["scheduler"])
             if self.opt_d is not None:
@@ -309,8 +322,11 @@ class Trainer:
                 coarse, _, _ = net(audio, history)
                 pred = self.norm.motion_units(coarse.reshape(b, -1, cfg.motion_dim))
                 rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
-                fit = rec if c.reconstruction == "l1" else squared_error(pred, target)
-                loss = c.lambda_reconstruction * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
+                if self.phase == 1:  # the L1 fine-tuning
+                    fit, weight = rec, 1.0
+                else:
+                    fit, weight = (rec if c.reconstruction == "l1" else squared_error(pred, target)), c.lambda_reconstruction
+                loss = weight * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
                 terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
             else:
                 with torch.no_grad():
@@ -380,15 +396,14 @@ class Trainer:
 
     def run(self, stop_after: int | None = None) -> RealmGenerator:
         """Train up to the end (or until `stop_after` epochs in all have run); returns the generator."""
-        c = self.config
         last = self.total if stop_after is None else min(self.total, stop_after)
         while self.epoch < last:
             start = time.perf_counter()
             row = self._epoch()
             row.update({"epoch": self.epoch + 1, "stage": self.stage, "lr": self.sched.get_last_lr()[0]})
             self.epoch += 1
-            if self.epoch == c.stage1_epochs and self.epoch < self.total:
-                self._new_optimizers()  # the checkpoint then resumes straight into stage II
+            if self.epoch in self._phase_starts() and self.epoch < self.total:
+                self._new_optimizers()  # the checkpoint then resumes straight into the next phase
             if self.rank == 0:
                 row.update(self.validate())
                 row["seconds"] = round(time.perf_counter() - start, 2)
