@@ -85,9 +85,10 @@ def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
     with open(tmp_path / "full" / "log.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["stage"] for r in rows] == ["1", "1", "2"]
-    mse, l1 = ({k: float(r[k]) for k in ("train_loss", "train_l1", "train_velocity", "train_boundary")} for r in rows[:2])
-    assert l1["train_loss"] == pytest.approx(l1["train_l1"] + l1["train_velocity"] + 5.0 * l1["train_boundary"], rel=1e-4)
-    assert mse["train_loss"] != pytest.approx(mse["train_l1"] + mse["train_velocity"] + 5.0 * mse["train_boundary"], rel=1e-2)
+    def l1_loss(row):  # the stage-I loss if its fit term is the L1 at weight 1
+        return float(row["train_l1"]) + float(row["train_velocity"]) + 5.0 * float(row["train_boundary"])
+    assert float(rows[1]["train_loss"]) == pytest.approx(l1_loss(rows[1]), rel=1e-4)  # the fine-tuning epoch
+    assert float(rows[0]["train_loss"]) != pytest.approx(l1_loss(rows[0]), rel=1e-2)  # squared error x10
 
 
 def test_two_process_ddp_run(tmp_path):

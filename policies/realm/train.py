@@ -235,8 +235,9 @@ class Trainer:
     # files -------------------------------------------------------------------------------------
     def _state(self) -> dict:
         payload = generator_payload(self.model, self.norm, self.preset, self.fps, self.names)
-        payload.update({"epoch": self.epoch, "stage": self.stage, "phase": self.phase, "train_config": asdict(self.config),
-                        "optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict()})
+        payload.update({"epoch": self.epoch, "stage": self.stage, "phase": self.phase,
+                        "train_config": asdict(self.config), "optimizer": self.opt.state_dict(),
+                        "scheduler": self.sched.state_dict()})
         if self.disc is not None:
             payload["discriminator"] = self.disc.state_dict()
         if self.opt_d is not None:
@@ -322,10 +323,9 @@ class Trainer:
                 coarse, _, _ = net(audio, history)
                 pred = self.norm.motion_units(coarse.reshape(b, -1, cfg.motion_dim))
                 rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
-                if self.phase == 1:  # the L1 fine-tuning
-                    fit, weight = rec, 1.0
-                else:
-                    fit, weight = (rec if c.reconstruction == "l1" else squared_error(pred, target)), c.lambda_reconstruction
+                finetune = self.phase == 1  # the paper's L1 at weight 1
+                fit = rec if finetune or c.reconstruction == "l1" else squared_error(pred, target)
+                weight = 1.0 if finetune else c.lambda_reconstruction
                 loss = weight * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
                 terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
             else:
