@@ -42,18 +42,24 @@ DEFAULT_TRAINING = {"stage1_epochs": 24, "l1_finetune_epochs": 6, "stage2_epochs
                     "lambda_reconstruction": 10.0}
 
 
-def evaluate(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> dict:
-    """REALM vs the mean listener (mean training frame) on one split, expression block."""
+def rollouts(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> list:
+    """`generate` on every clip of the split from its first ground-truth frame, clip i seeded seed + i."""
+    out = []
+    for i, clip in enumerate(dataset.clips(split)):
+        m = clip.listener_motion
+        history = type(m)(m.expression[:1], m.pose[:1], m.fps, m.names)
+        out.append(policy.generate(clip.speaker_features, clip.fps, history=history, seed=seed + i))
+    return out
+
+
+def evaluate(predictions: list, dataset, split: str = "test") -> dict:
+    """REALM (`rollouts` of the split) vs the mean listener (mean training frame), expression block."""
     clips = dataset.clips(split)
     train = dataset.clips("train")
     mean_frame = np.concatenate([c.listener_motion.expression for c in train]).mean(axis=0)
-    pred, base, gt = [], [], []
-    for i, clip in enumerate(clips):
-        m = clip.listener_motion
-        history = type(m)(m.expression[:1], m.pose[:1], m.fps, m.names)
-        pred.append(policy.generate(clip.speaker_features, clip.fps, history=history, seed=seed + i).expression)
-        base.append(np.repeat(mean_frame[None], m.frames, axis=0))
-        gt.append(np.asarray(m.expression))
+    pred = [p.expression for p in predictions]
+    gt = [np.asarray(c.listener_motion.expression) for c in clips]
+    base = [np.repeat(mean_frame[None], len(g), axis=0) for g in gt]
     out = {}
     for name, p in (("realm", pred), ("mean_listener", base)):
         out[name] = {"l1_exp": metrics.l1(p, gt), "fid_dfm_exp": metrics.fid_delta_fm(p, gt)[0],
@@ -140,14 +146,14 @@ def references(dataset, split: str = "test") -> dict:
     return {name: {"l1_exp": metrics.l1(x, gt), "var_exp": metrics.temporal_variance(x)} for name, x in seqs.items()}
 
 
-def oracle_references(policy: RealmPolicy, dataset, split: str = "test", draws: int = 16, seed: int = 0) -> dict:
+def oracle_references(predictions: list, dataset, split: str = "test", draws: int = 16) -> dict:
     """What the benchmark's own generator reaches on L1 and variance: each clip's listener redrawn `draws`
     times against the same speaker (synth.redraw_listener), i.e. exact samples of the listener's motion
     given the speaker and the listener's identity, which no model is told. "sample": one draw;
     "conditional_mean" and "conditional_median": the per-frame mean and median of the draws (the squared
     error's and L1's optimal predictions); then the median with one draw's blink channels, with its gaze
-    channels too at half or full excursion from the median; and the policy's own output (seeded as in
-    `evaluate`) with one draw's blink channels, what a refinement that blinks exactly as the generator
+    channels too at half or full excursion from the median; and REALM's output (`rollouts` of the split)
+    with one draw's blink channels, what a refinement that blinks exactly as the generator
     does would give it. Figures over draws are averaged."""
     meta = json.loads((Path(dataset.root) / "dataset.json").read_text())
     generator = {k: v for k, v in meta["generator"].items() if k != "version"}
@@ -157,15 +163,13 @@ def oracle_references(policy: RealmPolicy, dataset, split: str = "test", draws: 
     names = constants.ARKIT_BLENDSHAPES
     blink = np.array([n.startswith("eyeBlink") for n in names])
     gaze = np.array([n.startswith("eyeLook") for n in names])
-    gt, redrawn, realm = [], [], []
-    for i, clip in enumerate(dataset.clips(split)):
+    realm = [p.expression for p in predictions]
+    gt, redrawn = [], []
+    for clip in dataset.clips(split):
         index, li = plan[clip.clip_id]
-        m = clip.listener_motion
-        gt.append(np.asarray(m.expression, np.float64))
+        gt.append(np.asarray(clip.listener_motion.expression, np.float64))
         redrawn.append(synth.redraw_listener(config, index, synth.clip_speaker(config.seed, index, speakers),
                                              listeners[li], draws))
-        history = type(m)(m.expression[:1], m.pose[:1], m.fps, m.names)
-        realm.append(policy.generate(clip.speaker_features, clip.fps, history=history, seed=seed + i).expression)
     medians = [np.median(r, axis=0) for r in redrawn]
 
     def scores(mix) -> dict:  # mix(draw, clip number) -> sequence, for every draw of every clip
@@ -186,14 +190,13 @@ def oracle_references(policy: RealmPolicy, dataset, split: str = "test", draws: 
             "realm_with_sampled_blinks": scores(lambda x, i: np.where(blink, x, realm[i]))}
 
 
-def reaction_response(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> dict:
-    """Mean rise of the reacting channel 0.5 s after each true reaction's onset (synth truth), model vs truth:
-    browInnerUp for brow raises, mouthSmileLeft for smiles, head pitch dip (rad, positive) for nods."""
+def reaction_response(predictions: list, dataset, split: str = "test") -> dict:
+    """Mean rise of the reacting channel 0.5 s after each true reaction's onset (synth truth), REALM (`rollouts`
+    of the split) vs truth: browInnerUp for brow raises, mouthSmileLeft for smiles, head pitch dip (rad,
+    positive) for nods."""
     rises: dict[str, list[tuple[float, float]]] = {}
-    for i, clip in enumerate(dataset.clips(split)):
+    for pred, clip in zip(predictions, dataset.clips(split)):
         m = clip.listener_motion
-        pred = policy.generate(clip.speaker_features, clip.fps, history=type(m)(m.expression[:1], m.pose[:1], m.fps,
-                                                                                m.names), seed=seed + i)
         for r in clip.truth["reactions"]:
             block, ch, sign = synth.REACTION_CHANNELS[r["type"]]
             f0, f1 = r["frame"] - 1, r["frame"] + int(round(0.5 * clip.fps)) - 1
@@ -203,6 +206,15 @@ def reaction_response(policy: RealmPolicy, dataset, split: str = "test", seed: i
             rises.setdefault(r["type"], []).append((float((p - p[0]).max()), float((g - g[0]).max())))
     return {kind: {"reactions": len(v), "model": float(np.mean([a for a, _ in v])),
                    "ground_truth": float(np.mean([b for _, b in v]))} for kind, v in sorted(rises.items())}
+
+
+def figures(policy: RealmPolicy, dataset, seed: int) -> dict:
+    """Everything the script records about a checkpoint on the benchmark's test split."""
+    predictions = rollouts(policy, dataset, "test", seed)
+    return {**evaluate(predictions, dataset, "test"), "diagnosis": diagnose(policy, dataset, "test"),
+            "references": references(dataset, "test"),
+            "oracle_references": oracle_references(predictions, dataset, "test"),
+            "reaction_response": reaction_response(predictions, dataset, "test")}
 
 
 def main() -> int:
@@ -239,11 +251,7 @@ def main() -> int:
     out = Path(args.results)
     if args.evaluate_only:
         policy = RealmPolicy.load(args.asset)
-        result = {**(json.loads(out.read_text()) if out.is_file() else {}),
-                  **evaluate(policy, dataset, "test", seed=args.seed),
-                  "diagnosis": diagnose(policy, dataset, "test"), "references": references(dataset, "test"),
-                  "oracle_references": oracle_references(policy, dataset, "test", seed=args.seed),
-                  "reaction_response": reaction_response(policy, dataset, "test", seed=args.seed)}
+        result = {**(json.loads(out.read_text()) if out.is_file() else {}), **figures(policy, dataset, args.seed)}
         with atomic_path(out) as tmp:
             tmp.write_text(json.dumps(result, indent=2))
         print(json.dumps(result, indent=2))
@@ -258,11 +266,7 @@ def main() -> int:
     with atomic_path(args.asset) as tmp:
         shutil.copyfile(run_dir / "model.pt", tmp)
     policy = RealmPolicy.load(args.asset)
-    result = evaluate(policy, dataset, "test", seed=args.seed)
-    result["diagnosis"] = diagnose(policy, dataset, "test")
-    result["references"] = references(dataset, "test")
-    result["oracle_references"] = oracle_references(policy, dataset, "test", seed=args.seed)
-    result["reaction_response"] = reaction_response(policy, dataset, "test", seed=args.seed)
+    result = figures(policy, dataset, args.seed)
     result.update({"data_seconds": round(data_s, 1), "train_seconds": round(train_s, 1),
                    "threads": args.threads, "train_segments": len(trainer.train_data), "benchmark_clips": args.clips,
                    "duration_s": list(args.duration_s), "training": training,

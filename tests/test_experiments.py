@@ -105,7 +105,7 @@ def test_default_checkpoint_oracle_references(tmp_path):
     variance, and mixes of the two lie between them."""
     sys.path.insert(0, str(EXPERIMENTS))
     try:
-        from train_default_checkpoint import oracle_references
+        from train_default_checkpoint import oracle_references, rollouts
     finally:
         sys.path.remove(str(EXPERIMENTS))
     from policies.realm import RealmPolicy
@@ -113,7 +113,7 @@ def test_default_checkpoint_oracle_references(tmp_path):
     from realm_sim.datasets import open_dataset
     synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(8.0, 10.0)), tmp_path / "d")
     dataset = open_dataset(tmp_path / "d")
-    ref = oracle_references(RealmPolicy.load(), dataset, "test", draws=6)
+    ref = oracle_references(rollouts(RealmPolicy.load(), dataset, "test"), dataset, "test", draws=6)
     truth_var = metrics.temporal_variance([c.listener_motion.expression for c in dataset.clips("test")])
     l1 = {k: v["l1_exp"] for k, v in ref.items() if k != "draws"}
     var = {k: v["var_exp"] for k, v in ref.items() if k != "draws"}
