@@ -91,6 +91,14 @@ def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
     assert float(rows[0]["train_loss"]) != pytest.approx(l1_loss(rows[0]), rel=1e-2)  # squared error x10
 
 
+@pytest.mark.parametrize("model, message", [({"heads": 2}, "alibi_slopes has 4 slopes for 2 heads"),
+                                            ({"width": 30}, "width 30 is not a multiple of heads 4"),
+                                            ({"lstm_width": 8}, "unknown REALM config fields: lstm_width")])
+def test_bad_model_config_is_a_one_line_input_error(model, message):
+    with pytest.raises(InputError, match=message):
+        Trainer(toy_dataset(), TrainConfig(model=model, stage1_epochs=1, stage2_epochs=0), progress=False)
+
+
 def test_two_process_ddp_run(tmp_path):
     data = tmp_path / "data"
     subprocess.run([sys.executable, "-m", "realm_sim", "dataset", "synth", "--out", str(data), "--clips", "6",

@@ -54,6 +54,13 @@ class RealmConfig:
     refinement: bool = True  # False: the coarse output is the output
     modulated_noise: bool = True  # False: gamma, beta are learned constants, not functions of audio
 
+    def __post_init__(self):
+        for name in ("width", "refine_channels"):
+            if getattr(self, name) % self.heads:
+                raise ValueError(f"{name} {getattr(self, name)} is not a multiple of heads {self.heads}")
+        if self.shifted_attention and len(self.alibi_slopes) != self.heads:
+            raise ValueError(f"alibi_slopes has {len(self.alibi_slopes)} slopes for {self.heads} heads")
+
     @property
     def motion_dim(self) -> int:
         return self.expression_dim + self.pose_dim

@@ -178,8 +178,11 @@ class Trainer:
         first = clip_arrays(train[0])
         self.names = list(train[0].listener_motion.names)
         d_x = train[0].listener_motion.expression.shape[1]
-        cfg = RealmConfig.from_dict({**config.model, "audio_dim": first[0].shape[1], "expression_dim": d_x,
-                                     "pose_dim": first[1].shape[1] - d_x})
+        try:
+            cfg = RealmConfig.from_dict({**config.model, "audio_dim": first[0].shape[1], "expression_dim": d_x,
+                                         "pose_dim": first[1].shape[1] - d_x})
+        except (ValueError, TypeError) as err:
+            raise InputError(f"training config, model: {err}") from None
         check_clips(train + list(val), cfg)
         self.cfg = cfg
         self.total = config.stage1_epochs + config.l1_finetune_epochs + (config.stage2_epochs if cfg.refinement else 0)
