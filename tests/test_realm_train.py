@@ -118,6 +118,21 @@ def test_two_process_ddp_run(tmp_path):
         assert [r["stage"] for r in csv.DictReader(f)] == ["1", "2"]
 
 
+@pytest.mark.parametrize("settings, message", [
+    ([1, 2], "expected an object of fields, got list"),
+    ({"stage1_epochs": "x"}, "stage1_epochs must be an integer, got 'x'"),
+    ({"stage1_epochs": 1.5}, "stage1_epochs must be an integer"),
+    ({"stage2_epochs": -1}, "stage2_epochs must be >= 0, got -1"),
+    ({"batch_size": 0}, "batch_size must be >= 1"),
+    ({"seed_history_prob": 1.5}, r"seed_history_prob must be in \[0, 1\]"),
+    ({"stage2_lr": float("nan")}, "stage2_lr must be >= 0, got nan"),
+    ({"model": [1]}, "model must be an object"),
+    ({"epochs": 3}, "unknown fields epochs")])
+def test_bad_training_config_is_a_one_line_input_error(settings, message):
+    with pytest.raises(InputError, match=message):
+        TrainConfig.from_dict(settings)
+
+
 def test_stage_one_fit_term_is_l1_or_squared_error():
     with pytest.raises(InputError, match="reconstruction"):
         TrainConfig(reconstruction="huber")

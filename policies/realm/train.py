@@ -67,6 +67,8 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
+        if not isinstance(d, dict):
+            raise InputError(f"training config: expected an object of fields, got {type(d).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -76,6 +78,25 @@ class TrainConfig:
     def __post_init__(self):
         if self.reconstruction not in ("l1", "mse"):
             raise InputError(f"training config: reconstruction must be 'l1' or 'mse', got {self.reconstruction!r}")
+        if not isinstance(self.model, dict):
+            raise InputError(f"training config: model must be an object of RealmConfig fields, got {self.model!r}")
+        for f in fields(self):  # numbers: the right type, and in range
+            value, least = getattr(self, f.name), _LEAST.get(f.name)
+            if least is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, int if f.type == "int" else (int, float)):
+                kind = "an integer" if f.type == "int" else "a number"
+                raise InputError(f"training config: {f.name} must be {kind}, got {value!r}")
+            if not (math.isfinite(value) and value >= least) or (f.name in _FRACTIONS and value > 1):
+                bound = f"in [{least}, 1]" if f.name in _FRACTIONS else f">= {least}"
+                raise InputError(f"training config: {f.name} must be {bound}, got {value!r}")
+
+
+_FRACTIONS = ("warmup_fraction", "seed_history_prob", "val_fraction")
+_LEAST = {"segment_windows": 1, "stride_frames": 1, "batch_size": 1, "stage1_epochs": 0, "stage2_epochs": 0,
+          "l1_finetune_epochs": 0, "stage1_lr": 0, "stage2_lr": 0, "finetune_lr": 0, "warmup_fraction": 0,
+          "weight_decay": 0, "lambda_reconstruction": 0, "lambda_velocity": 0, "lambda_boundary": 0,
+          "lambda_adversarial": 0, "seed_history_prob": 0, "val_fraction": 0, "seed": 0}
 
 
 # -- data ------------------------------------------------------------------------------------
