@@ -443,21 +443,19 @@ def plan_splits(config: SynthConfig) -> list[tuple[str, str, int]]:
     return plan
 
 
-def _speaker_side(config: SynthConfig, index: int, speaker: Speaker) -> tuple:
-    """(rng, frames, timeline, samples, speaker blendshapes, speaker head) of clip `index`, the rng left
-    where the listener's motion draws from it."""
+def _clip_timeline(config: SynthConfig, index: int, speaker: Speaker) -> tuple:
+    """(rng, frames, the speaker's timeline) of clip `index`, the rng left where the speech draws from it."""
     rng = np.random.default_rng([config.seed, index])
     frames = int(round(rng.uniform(*config.duration_s) * config.fps))
-    timeline = speaker_timeline(rng, speaker, frames, config.fps)
-    samples, env = synthesize_speech(rng, speaker, timeline, frames, config.fps, config.sample_rate_hz)
-    spk_x, spk_r = speaker_motion(rng, speaker, timeline, env, frames, config.fps)
-    return rng, frames, timeline, samples, spk_x, spk_r
+    return rng, frames, speaker_timeline(rng, speaker, frames, config.fps)
 
 
 def generate_clip(config: SynthConfig, index: int, speaker: Speaker, listener: Listener) -> dict:
     """One clip's arrays and truth, drawn from the rng seeded by (seed, index)."""
-    rng, frames, timeline, samples, spk_x, spk_r = _speaker_side(config, index, speaker)
+    rng, frames, timeline = _clip_timeline(config, index, speaker)
     fps = config.fps
+    samples, env = synthesize_speech(rng, speaker, timeline, frames, fps, config.sample_rate_hz)
+    spk_x, spk_r = speaker_motion(rng, speaker, timeline, env, frames, fps)
     lst_x, lst_r, reactions, blinks = listener_motion(rng, listener, timeline["cues"], frames, fps,
                                                       config.lag_frames)
     duration_s = frames / fps
@@ -480,7 +478,7 @@ def redraw_listener(config: SynthConfig, index: int, speaker: Speaker, listener:
     speaker (timeline, cues, lag): samples of the listener's distribution given everything the speaker
     does, the clip's own listener motion being one more. Draw d uses the rng seeded (config.seed, index,
     seed, d)."""
-    _, frames, timeline, *_ = _speaker_side(config, index, speaker)
+    _, frames, timeline = _clip_timeline(config, index, speaker)
     return np.stack([listener_motion(np.random.default_rng([config.seed, index, seed, d]), listener, timeline["cues"],
                                      frames, config.fps, config.lag_frames)[0] for d in range(draws)])
 

@@ -214,7 +214,7 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.model = RealmGenerator(cfg).to(self.device)
         self.disc = Discriminator(cfg).to(self.device) if cfg.refinement else None
-        self.epoch, self.stage, self.phase = 0, 1, 0
+        self.epoch, self.phase = 0, 0  # phase: 0 stage I, 1 its L1 fine-tuning, 2 stage II
         self.history: list[dict] = []  # this process's per-epoch rows (what log.csv holds)
         self.opt = self.sched = self.opt_d = self.sched_d = None
         self._new_optimizers()
@@ -232,6 +232,10 @@ class Trainer:
         per_rank = math.ceil(len(self.train_data) / self.world)
         return math.ceil(per_rank / max(1, self.config.batch_size // self.world))
 
+    @property
+    def stage(self) -> int:
+        return 1 if self.phase < 2 else 2
+
     def _phase_starts(self) -> tuple[int, int]:
         """First epochs of the L1 fine-tuning (phase 1) and of stage II (phase 2); phase 0 is stage I."""
         c = self.config
@@ -241,7 +245,6 @@ class Trainer:
         c = self.config
         finetune, stage2 = self._phase_starts()
         self.phase = 0 if self.epoch < finetune else 1 if self.epoch < stage2 else 2
-        self.stage = 1 if self.phase < 2 else 2
         epochs, lr = [(c.stage1_epochs, c.stage1_lr), (c.l1_finetune_epochs, c.finetune_lr),
                       (c.stage2_epochs, c.stage2_lr)][self.phase]
         total = epochs * self.steps_per_epoch()
