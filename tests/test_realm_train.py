@@ -44,8 +44,10 @@ def test_tiny_model_overfits_a_tiny_set():
     assert last < first / 10, (first, last)
 
 
-def test_resume_is_bit_exact_across_the_stage_boundary(tmp_path):
-    config = TrainConfig(model=TINY, stage1_epochs=2, stage2_epochs=1, batch_size=8, stride_frames=8)
+@pytest.mark.parametrize("spectral_norm", [False, True])
+def test_resume_is_bit_exact_across_the_stage_boundary(tmp_path, spectral_norm):
+    config = TrainConfig(model=TINY, stage1_epochs=2, stage2_epochs=1, batch_size=8, stride_frames=8,
+                         spectral_norm=spectral_norm)
     full = Trainer(toy_dataset(), config, tmp_path / "full", progress=False)
     full.run()
     part = Trainer(toy_dataset(), config, tmp_path / "part", progress=False)
@@ -65,6 +67,24 @@ def test_resume_is_bit_exact_across_the_stage_boundary(tmp_path):
         rows = list(csv.DictReader(f))
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3] and rows[2]["stage"] == "2"
     assert rows[0]["val_l1_exp"] != ""
+
+
+def test_stage_two_input_is_the_frozen_coarse_rollout_of_each_segment():
+    config = TrainConfig(model=TINY, stage1_epochs=1, stage2_epochs=1, batch_size=8, stride_frames=8)
+    trainer = Trainer(toy_dataset(), config, progress=False)
+    trainer.run(stop_after=1)
+    frozen = trainer._freeze_coarse()
+    audio, motion, _ = trainer.train_data.tensors
+    trainer.model.coarse.eval()
+    with torch.no_grad():
+        for i in (0, len(audio) - 1):
+            a, repeated, _, _, seeded = trainer._batch_inputs(audio[i:i + 1], motion[i:i + 1], train=False)
+            assert seeded.all()
+            full = trainer.norm.motion(motion[i:i + 1, :TINY["window"]])
+            for variant, history in enumerate((full, repeated)):
+                expected = trainer.model.coarse(a, history)[0][0, ..., :52]
+                torch.testing.assert_close(frozen[variant, i], expected, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(frozen[0], frozen[1])
 
 
 def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
@@ -127,6 +147,7 @@ def test_two_process_ddp_run(tmp_path):
     ({"seed_history_prob": 1.5}, r"seed_history_prob must be in \[0, 1\]"),
     ({"stage2_lr": float("nan")}, "stage2_lr must be >= 0, got nan"),
     ({"model": [1]}, "model must be an object"),
+    ({"spectral_norm": 1}, "spectral_norm must be true or false, got 1"),
     ({"epochs": 3}, "unknown fields epochs")])
 def test_bad_training_config_is_a_one_line_input_error(settings, message):
     with pytest.raises(InputError, match=message):

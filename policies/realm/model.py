@@ -712,16 +712,20 @@ class GeneratorEval:
 
 
 class Discriminator(nn.Module):
-    """Temporal conv discriminator on expression sequences and their frame differences (LSGAN scores)."""
+    """Temporal conv discriminator on expression sequences and their frame differences (LSGAN scores),
+    optionally with every convolution spectrally normalised (Miyato et al. 2018)."""
 
-    def __init__(self, cfg: RealmConfig):
+    def __init__(self, cfg: RealmConfig, spectral_norm: bool = False):
         super().__init__()
         c = cfg.discriminator_channels
-        self.net = nn.Sequential(
-            nn.Conv1d(2 * cfg.expression_dim, c, kernel_size=3, padding=1), nn.LeakyReLU(0.2),
-            nn.Conv1d(c, 2 * c, kernel_size=4, stride=2, padding=1), nn.LeakyReLU(0.2),
-            nn.Conv1d(2 * c, 2 * c, kernel_size=4, stride=2, padding=1), nn.LeakyReLU(0.2),
-            nn.Conv1d(2 * c, 1, kernel_size=3, padding=1))
+        convs = [nn.Conv1d(2 * cfg.expression_dim, c, kernel_size=3, padding=1),
+                 nn.Conv1d(c, 2 * c, kernel_size=4, stride=2, padding=1),
+                 nn.Conv1d(2 * c, 2 * c, kernel_size=4, stride=2, padding=1),
+                 nn.Conv1d(2 * c, 1, kernel_size=3, padding=1)]
+        if spectral_norm:
+            convs = [nn.utils.parametrizations.spectral_norm(conv) for conv in convs]
+        layers = [m for conv in convs[:-1] for m in (conv, nn.LeakyReLU(0.2))]
+        self.net = nn.Sequential(*layers, convs[-1])
 
     def forward(self, expression: torch.Tensor) -> torch.Tensor:
         """Patch scores B x T' for expression sequences B x T x d_x."""

@@ -61,6 +61,7 @@ class TrainConfig:
     lambda_velocity: float = 1.0
     lambda_boundary: float = 5.0
     lambda_adversarial: float = 0.5
+    spectral_norm: bool = False  # spectrally normalise the discriminator's convolutions
     seed_history_prob: float = 0.5  # history = its last frame repeated, as at a clip's start
     val_fraction: float = 0.1  # of train clips, when the data set has no "val" split
     seed: int = 0
@@ -80,6 +81,8 @@ class TrainConfig:
             raise InputError(f"training config: reconstruction must be 'l1' or 'mse', got {self.reconstruction!r}")
         if not isinstance(self.model, dict):
             raise InputError(f"training config: model must be an object of RealmConfig fields, got {self.model!r}")
+        if not isinstance(self.spectral_norm, bool):
+            raise InputError(f"training config: spectral_norm must be true or false, got {self.spectral_norm!r}")
         for f in fields(self):  # numbers: the right type, and in range
             value, least = getattr(self, f.name), _LEAST.get(f.name)
             if least is None:
@@ -209,11 +212,13 @@ class Trainer:
         self.total = config.stage1_epochs + config.l1_finetune_epochs + (config.stage2_epochs if cfg.refinement else 0)
         self.norm = fit_normalization(train).to(self.device)
         w, k = cfg.window, config.segment_windows
-        self.train_data = TensorDataset(*segments(train, w, k, config.stride_frames))
+        audio, motion = segments(train, w, k, config.stride_frames)
+        self.train_data = TensorDataset(audio, motion, torch.arange(len(audio)))
         self.val_data = segments(val, w, k, config.stride_frames) if val else None
         torch.manual_seed(config.seed)
         self.model = RealmGenerator(cfg).to(self.device)
-        self.disc = Discriminator(cfg).to(self.device) if cfg.refinement else None
+        self.disc = Discriminator(cfg, config.spectral_norm).to(self.device) if cfg.refinement else None
+        self.frozen_coarse: torch.Tensor | None = None  # stage II's coarse expression per segment (`_freeze_coarse`)
         self.epoch, self.phase = 0, 0  # phase: 0 stage I, 1 its L1 fine-tuning, 2 stage II
         self.history: list[dict] = []  # this process's per-epoch rows (what log.csv holds)
         self.opt = self.sched = self.opt_d = self.sched_d = None
@@ -311,16 +316,34 @@ class Trainer:
 
     # one epoch ---------------------------------------------------------------------------------
     def _batch_inputs(self, audio: torch.Tensor, motion: torch.Tensor, train: bool):
+        """Normalised audio B x K x W x F and history B x W x d_m, targets and the frame before them in data
+        units, and which samples' history is their last frame repeated (B, bool)."""
         w, k = self.cfg.window, self.config.segment_windows
         audio = self.norm.audio(audio.to(self.device)).reshape(audio.shape[0], k, w, -1)
         motion = motion.to(self.device)
         history = self.norm.motion(motion[:, :w])
-        if not train:  # validation rolls out from one frame, as `generate` does from a clip's first frame
-            history = history[:, -1:].expand_as(history)
-        elif self.config.seed_history_prob > 0:
-            seeded = torch.rand(history.shape[0], 1, 1, device=self.device) < self.config.seed_history_prob
-            history = torch.where(seeded, history[:, -1:].expand_as(history), history)
-        return audio, history, motion[:, w:], motion[:, w - 1:w]
+        seeded = torch.full((len(history),), not train, device=self.device)
+        if train and self.config.seed_history_prob > 0:
+            seeded = torch.rand(len(history), device=self.device) < self.config.seed_history_prob
+        # validation rolls out from one frame, as `generate` does from a clip's first frame
+        history = torch.where(seeded[:, None, None], history[:, -1:].expand_as(history), history)
+        return audio, history, motion[:, w:], motion[:, w - 1:w], seeded
+
+    @torch.no_grad()
+    def _freeze_coarse(self) -> torch.Tensor:
+        """Stage II's input, computed once as the coarse pathway is frozen: its expression rolled out on every
+        training segment from the full history ([0]) and from the last history frame repeated ([1]),
+        2 x N x K x W x d_x on the CPU (smaller than the segments' audio and motion already held)."""
+        self.model.coarse.eval()
+        audio_all, motion_all, _ = self.train_data.tensors
+        w, d_x = self.cfg.window, self.cfg.expression_dim
+        full, repeated = [], []
+        for i in range(0, len(audio_all), 256):
+            audio, history, _, _, _ = self._batch_inputs(audio_all[i:i + 256], motion_all[i:i + 256], train=False)
+            whole = self.norm.motion(motion_all[i:i + 256, :w].to(self.device))
+            full.append(self.model.coarse(audio, whole)[0][..., :d_x].cpu())
+            repeated.append(self.model.coarse(audio, history)[0][..., :d_x].cpu())
+        return torch.stack([torch.cat(full), torch.cat(repeated)])
 
     def _epoch(self) -> dict:
         c, cfg = self.config, self.cfg
@@ -337,14 +360,16 @@ class Trainer:
             self.model.coarse.train()
             net = ddp(self.model.coarse)
         else:
+            if self.frozen_coarse is None:
+                self.frozen_coarse = self._freeze_coarse()
             self.model.coarse.eval()
             self.model.refiner.train()
             self.disc.train()
             net, disc = ddp(self.model.refiner), ddp(self.disc)
         bar = tqdm(loader, desc=f"epoch {self.epoch + 1}/{self.total} (stage {self.stage})", leave=False,
                    disable=not self.progress or self.rank != 0)
-        for audio, motion in bar:
-            audio, history, target, last = self._batch_inputs(audio, motion, train=True)
+        for audio, motion, index in bar:
+            audio, history, target, last, seeded = self._batch_inputs(audio, motion, train=True)
             b = audio.shape[0]
             if self.stage == 1:
                 coarse, _, _ = net(audio, history)
@@ -357,11 +382,12 @@ class Trainer:
                 terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
             else:
                 with torch.no_grad():
-                    coarse, _, speaker = self.model.coarse(audio, history)
+                    coarse = self.frozen_coarse[seeded.long().cpu(), index].to(self.device)
+                    speaker = self.model.coarse.speaker(audio.flatten(0, 1))
                 w = cfg.window
                 noise = torch.randn(b * c.segment_windows, w, cfg.refine_channels, device=self.device)
-                delta = net(coarse[..., :d_x].reshape(-1, w, d_x), speaker.reshape(-1, w, cfg.width), noise)
-                fake = (coarse[..., :d_x].reshape(-1, w, d_x) + delta).reshape(b, -1, d_x)  # normalised units
+                delta = net(coarse.reshape(-1, w, d_x), speaker, noise)
+                fake = (coarse.reshape(-1, w, d_x) + delta).reshape(b, -1, d_x)  # normalised units
                 x_units = fake * self.norm.motion_std[:d_x] + self.norm.motion_mean[:d_x]
                 # The discriminator sees data units over one scale for the whole block: per-channel z-scores
                 # would magnify the residual of near-constant channels (std at its 1e-3 floor) a thousandfold
@@ -402,7 +428,7 @@ class Trainer:
         preds = []
         gen = torch.Generator().manual_seed(self.config.seed)
         for i in range(0, len(audio), 256):
-            a, h, target, _ = self._batch_inputs(audio[i:i + 256], motion[i:i + 256], train=False)
+            a, h, target, _, _ = self._batch_inputs(audio[i:i + 256], motion[i:i + 256], train=False)
             noise = torch.randn(self.model.noise_shape((a.shape[0], a.shape[1])), generator=gen).to(self.device) \
                 if self.model.refiner is not None else None
             out, _, _ = self.model(a, h, noise)
