@@ -37,9 +37,9 @@ from policies.realm.train import TrainConfig, Trainer  # noqa: E402
 # with the squared error x10 first, not the paper's L1: with L1 from the start the coarse pathway never
 # learns this benchmark's cue-locked reactions (docs/BENCHMARKS.md, REALM); it is then fine-tuned with
 # the paper's L1. 8-window segments keep its long rollouts from drifting.
-DEFAULT_TRAINING = {"stage1_epochs": 24, "l1_finetune_epochs": 6, "stage2_epochs": 9, "batch_size": 32,
-                    "stride_frames": 16, "segment_windows": 8, "seed_history_prob": 0.5, "reconstruction": "mse",
-                    "lambda_reconstruction": 10.0}
+DEFAULT_TRAINING = {"stage1_epochs": 24, "l1_finetune_epochs": 6, "stage2_epochs": 20, "stage2_lr": 1e-3,
+                    "spectral_norm": True, "batch_size": 32, "stride_frames": 16, "segment_windows": 8,
+                    "seed_history_prob": 0.5, "reconstruction": "mse", "lambda_reconstruction": 10.0}
 
 
 def rollouts(policy: RealmPolicy, dataset, split: str = "test", seed: int = 0) -> list:
@@ -208,12 +208,39 @@ def reaction_response(predictions: list, dataset, split: str = "test") -> dict:
                    "ground_truth": float(np.mean([b for _, b in v]))} for kind, v in sorted(rises.items())}
 
 
+CHANNEL_GROUPS = {"blinks": ("eyeBlink",), "gaze": ("eyeLook",), "brows": ("brow",), "smiles": ("mouthSmile",),
+                  "squints": ("cheekSquint", "eyeSquint")}
+
+
+def channel_groups(predictions: list, dataset, split: str = "test") -> dict:
+    """Per channel group (blendshape name prefixes, CHANNEL_GROUPS; "other" the rest): the share of the truth's
+    expression variance it holds, the model's variance as a share of the truth's there (None where the truth
+    has none) and its part of the L1 (both metrics are means over the 52 channels, so the groups' parts add
+    up to the whole); and blinks, counted as upward crossings of 0.5 by eyeBlinkLeft, for model and truth."""
+    names = constants.ARKIT_BLENDSHAPES
+    pred = [np.asarray(p.expression, np.float64) for p in predictions]
+    gt = [np.asarray(c.listener_motion.expression, np.float64) for c in dataset.clips(split)]
+    per_channel = lambda seqs: np.mean([np.var(s - s[:1], axis=0) for s in seqs], axis=0)  # noqa: E731
+    var_p, var_g = per_channel(pred), per_channel(gt)
+    l1 = np.abs(np.concatenate(pred) - np.concatenate(gt)).mean(axis=0)  # pooled over frames, as metrics.l1
+    member = {g: np.array([n.startswith(prefixes) for n in names]) for g, prefixes in CHANNEL_GROUPS.items()}
+    member["other"] = ~np.any(list(member.values()), axis=0)
+    out = {g: {"truth_variance_share": float(var_g[m].sum() / var_g.sum()),
+               "model_variance_share_of_truth": float(var_p[m].sum() / var_g[m].sum()) if var_g[m].sum() > 0 else None,
+               "l1_exp_part": float(l1[m].sum() / len(names))} for g, m in member.items()}
+    blink = names.index("eyeBlinkLeft")
+    count = lambda seqs: sum(int(((s[1:, blink] >= 0.5) & (s[:-1, blink] < 0.5)).sum()) for s in seqs)  # noqa: E731
+    out["blinks"].update({"model_blinks": count(pred), "truth_blinks": count(gt)})
+    return out
+
+
 def figures(policy: RealmPolicy, dataset, seed: int) -> dict:
     """Everything the script records about a checkpoint on the benchmark's test split."""
     predictions = rollouts(policy, dataset, "test", seed)
     return {**evaluate(predictions, dataset, "test"), "diagnosis": diagnose(policy, dataset, "test"),
             "references": references(dataset, "test"),
             "oracle_references": oracle_references(predictions, dataset, "test"),
+            "channel_groups": channel_groups(predictions, dataset, "test"),
             "reaction_response": reaction_response(predictions, dataset, "test")}
 
 

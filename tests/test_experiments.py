@@ -122,3 +122,25 @@ def test_default_checkpoint_oracle_references(tmp_path):
     assert l1["median_with_sampled_blinks_and_half_gaze"] < l1["median_with_sampled_blinks_and_gaze"] < l1["sample"]
     assert var["conditional_median"] < var["median_with_sampled_blinks"] < var["median_with_sampled_blinks_and_gaze"]
     assert all(math.isfinite(v) for v in list(l1.values()) + list(var.values()))
+
+
+def test_default_checkpoint_channel_groups_add_up(tmp_path):
+    """The per-group parts of L1 add up to the L1, the truth's variance shares to 1, and blinks are counted."""
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        from train_default_checkpoint import channel_groups, rollouts
+    finally:
+        sys.path.remove(str(EXPERIMENTS))
+    from policies.realm import RealmPolicy
+    from realm_sim import metrics, synth
+    from realm_sim.datasets import open_dataset
+    synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(6.0, 8.0)), tmp_path / "d")
+    dataset = open_dataset(tmp_path / "d")
+    predictions = rollouts(RealmPolicy.load(), dataset, "test")
+    groups = channel_groups(predictions, dataset, "test")
+    gt = [c.listener_motion.expression for c in dataset.clips("test")]
+    assert sum(g["l1_exp_part"] for g in groups.values()) == pytest.approx(
+        metrics.l1([p.expression for p in predictions], gt))
+    assert sum(g["truth_variance_share"] for g in groups.values()) == pytest.approx(1.0)
+    truth_blinks = sum(len(c.truth["blinks"]) for c in dataset.clips("test"))
+    assert 0 < groups["blinks"]["truth_blinks"] <= truth_blinks and groups["blinks"]["model_blinks"] >= 0

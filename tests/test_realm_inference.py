@@ -163,9 +163,9 @@ def test_default_checkpoint_beats_the_mean_listener(default_checkpoint_run):
 
 
 @pytest.mark.xfail(strict=True, reason="known gap (docs/BENCHMARKS.md, REALM): the default checkpoint's "
-                   "expression variance is 40-54% of the ground truth's: its coarse rollout reacts to the cues and "
-                   "blinks at half the truth's blink variance, but the refinement adds no blinks or gaze shifts of "
-                   "its own (its output with the benchmark generator's own blinks would reach 60%)")
+                   "expression variance is 47-56% of the ground truth's: its coarse rollout reacts to the cues and "
+                   "blinks at 63% of the truth's blink variance, but the refinement adds no blinks or gaze shifts of "
+                   "its own (its output with the benchmark generator's own blinks would reach 64%)")
 def test_default_checkpoint_expression_variance_within_25_percent(default_checkpoint_run):
     _, pred, _, gt = default_checkpoint_run
     var_p, var_g = metrics.temporal_variance(pred), metrics.temporal_variance(gt)
