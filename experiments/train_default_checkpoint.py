@@ -36,7 +36,8 @@ from policies.realm.train import TrainConfig, Trainer  # noqa: E402
 # The default checkpoint's training settings (everything else as TrainConfig's defaults). Stage I fits
 # with the squared error x10 first, not the paper's L1: with L1 from the start the coarse pathway never
 # learns this benchmark's cue-locked reactions (docs/BENCHMARKS.md, REALM); it is then fine-tuned with
-# the paper's L1. 8-window segments keep its long rollouts from drifting.
+# the paper's L1. 8-window segments keep its long rollouts from drifting. Stage II runs 20 epochs at 1e-3 (the
+# paper: 2e-4) with a spectrally normalised discriminator, which raises the variance (docs/realm.md).
 DEFAULT_TRAINING = {"stage1_epochs": 24, "l1_finetune_epochs": 6, "stage2_epochs": 20, "stage2_lr": 1e-3,
                     "spectral_norm": True, "batch_size": 32, "stride_frames": 16, "segment_windows": 8,
                     "seed_history_prob": 0.5, "reconstruction": "mse", "lambda_reconstruction": 10.0}
