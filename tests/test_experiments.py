@@ -100,20 +100,30 @@ def test_twin_plausibility(work):
         assert finite(r["rmse_mean"]) and r["limit_violations"] == 0 and r["rate_violations"] == 0
 
 
-def test_default_checkpoint_oracle_references(tmp_path):
-    """The benchmark's own listener redrawn: the median beats one draw on L1, a draw has about the truth's
-    variance, and mixes of the two lie between them."""
+@pytest.fixture(scope="module")
+def default_checkpoint_on_small_benchmark(tmp_path_factory):
+    """train_default_checkpoint (the module), a 7-clip synthetic benchmark and the default checkpoint's rollouts
+    of its test split."""
     sys.path.insert(0, str(EXPERIMENTS))
     try:
-        from train_default_checkpoint import oracle_references, rollouts
+        import train_default_checkpoint
     finally:
         sys.path.remove(str(EXPERIMENTS))
     from policies.realm import RealmPolicy
-    from realm_sim import metrics, synth
+    from realm_sim import synth
     from realm_sim.datasets import open_dataset
-    synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(8.0, 10.0)), tmp_path / "d")
-    dataset = open_dataset(tmp_path / "d")
-    ref = oracle_references(rollouts(RealmPolicy.load(), dataset, "test"), dataset, "test", draws=6)
+    data = tmp_path_factory.mktemp("default_checkpoint") / "d"
+    synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(8.0, 10.0)), data)
+    dataset = open_dataset(data)
+    return train_default_checkpoint, dataset, train_default_checkpoint.rollouts(RealmPolicy.load(), dataset, "test")
+
+
+def test_default_checkpoint_oracle_references(default_checkpoint_on_small_benchmark):
+    """The benchmark's own listener redrawn: the median beats one draw on L1, a draw has about the truth's
+    variance, and mixes of the two lie between them."""
+    from realm_sim import metrics
+    script, dataset, predictions = default_checkpoint_on_small_benchmark
+    ref = script.oracle_references(predictions, dataset, "test", draws=6)
     truth_var = metrics.temporal_variance([c.listener_motion.expression for c in dataset.clips("test")])
     l1 = {k: v["l1_exp"] for k, v in ref.items() if k != "draws"}
     var = {k: v["var_exp"] for k, v in ref.items() if k != "draws"}
@@ -124,20 +134,11 @@ def test_default_checkpoint_oracle_references(tmp_path):
     assert all(math.isfinite(v) for v in list(l1.values()) + list(var.values()))
 
 
-def test_default_checkpoint_channel_groups_add_up(tmp_path):
+def test_default_checkpoint_channel_groups_add_up(default_checkpoint_on_small_benchmark):
     """The per-group parts of L1 add up to the L1, the truth's variance shares to 1, and blinks are counted."""
-    sys.path.insert(0, str(EXPERIMENTS))
-    try:
-        from train_default_checkpoint import channel_groups, rollouts
-    finally:
-        sys.path.remove(str(EXPERIMENTS))
-    from policies.realm import RealmPolicy
-    from realm_sim import metrics, synth
-    from realm_sim.datasets import open_dataset
-    synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(6.0, 8.0)), tmp_path / "d")
-    dataset = open_dataset(tmp_path / "d")
-    predictions = rollouts(RealmPolicy.load(), dataset, "test")
-    groups = channel_groups(predictions, dataset, "test")
+    from realm_sim import metrics
+    script, dataset, predictions = default_checkpoint_on_small_benchmark
+    groups = script.channel_groups(predictions, dataset, "test")
     gt = [c.listener_motion.expression for c in dataset.clips("test")]
     assert sum(g["l1_exp_part"] for g in groups.values()) == pytest.approx(
         metrics.l1([p.expression for p in predictions], gt))
