@@ -103,16 +103,12 @@ def diagnose(policy: RealmPolicy, dataset, split: str = "test") -> dict:
         forced.append(policy.to_motion(torch.cat(fed)[:t], None).expression)
         gt.append(np.asarray(m.expression))
         held.append(gt[-1][np.maximum(np.arange(t) // w * w - 1, 0)])
-    per_channel = np.mean([np.var(g, axis=0) for g in gt], axis=0)
-    share = lambda prefix: float(per_channel[[i for i, n in enumerate(constants.ARKIT_BLENDSHAPES)  # noqa: E731
-                                             if n.startswith(prefix)]].sum() / per_channel.sum())
     return {"coarse_rollout_var_exp": metrics.temporal_variance(rollout),
             "coarse_teacher_forced_var_exp": metrics.temporal_variance(forced),
             "ground_truth_held_per_window_var_exp": metrics.temporal_variance(held),
             "coarse_rollout_l1_exp": metrics.l1(rollout, gt),
             "coarse_rollout_fid_dfm_exp": metrics.fid_delta_fm(rollout, gt)[0],
             "expression_channels_at_std_floor": int((policy.norm.motion_std[:d_x] <= 1.001e-3).sum()),
-            "gt_var_share_eye_blink": share("eyeBlink"), "gt_var_share_eye_look": share("eyeLook"),
             "noise_std_exp": float(np.mean(noise_std)), "seed_mean_temporal_std_exp": float(np.mean(motion_std))}
 
 
