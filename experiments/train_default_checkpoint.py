@@ -151,7 +151,8 @@ def oracle_references(predictions: list, dataset, split: str = "test", draws: in
     error's and L1's optimal predictions); then the median with one draw's blink channels, with its gaze
     channels too at half or full excursion from the median; and REALM's output (`rollouts` of the split)
     with one draw's blink channels, what a refinement that blinks exactly as the generator
-    does would give it. Figures over draws are averaged."""
+    does would give it, and with the draw's gaze excursions from the median at half size added to its own
+    gaze as well (clipped to the blendshapes' [0, 1]). Figures over draws are averaged."""
     meta = json.loads((Path(dataset.root) / "dataset.json").read_text())
     generator = {k: v for k, v in meta["generator"].items() if k != "version"}
     config = synth.SynthConfig(**{**generator, "duration_s": tuple(generator["duration_s"])})
@@ -184,7 +185,9 @@ def oracle_references(predictions: list, dataset, split: str = "test", draws: in
             "median_with_sampled_blinks": scores(median_with(0.0)),
             "median_with_sampled_blinks_and_half_gaze": scores(median_with(0.5)),
             "median_with_sampled_blinks_and_gaze": scores(median_with(1.0)),
-            "realm_with_sampled_blinks": scores(lambda x, i: np.where(blink, x, realm[i]))}
+            "realm_with_sampled_blinks": scores(lambda x, i: np.where(blink, x, realm[i])),
+            "realm_with_sampled_blinks_and_half_gaze": scores(lambda x, i: np.where(
+                blink, x, np.where(gaze, np.clip(realm[i] + 0.5 * (x - medians[i]), 0.0, 1.0), realm[i])))}
 
 
 def reaction_response(predictions: list, dataset, split: str = "test") -> dict:

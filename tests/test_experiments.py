@@ -131,6 +131,7 @@ def test_default_checkpoint_oracle_references(default_checkpoint_on_small_benchm
     assert l1["conditional_median"] < l1["median_with_sampled_blinks"] < l1["median_with_sampled_blinks_and_half_gaze"]
     assert l1["median_with_sampled_blinks_and_half_gaze"] < l1["median_with_sampled_blinks_and_gaze"] < l1["sample"]
     assert var["conditional_median"] < var["median_with_sampled_blinks"] < var["median_with_sampled_blinks_and_gaze"]
+    assert var["realm_with_sampled_blinks"] < var["realm_with_sampled_blinks_and_half_gaze"]
     assert all(math.isfinite(v) for v in list(l1.values()) + list(var.values()))
 
 
