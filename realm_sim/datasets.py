@@ -143,6 +143,9 @@ def _speaker_features(wav: Path, frames: int, fps: float, options: dict, stored:
             raise InputError(f"{stored}: features must be T x F, got shape {feats.shape}")
         return _fit_frames(feats, frames, stored)
     samples, sr = audio.load_wav(wav)
+    audio_frames = audio.frames_for_samples(len(samples), sr, fps)
+    if audio_frames < frames - 2:  # longer audio is cut to the motion; shorter would be silence made up
+        raise InputError(f"{wav}: {audio_frames} frames of audio but the motion has {frames}")
     if options["features"] == "wav2vec2":
         return audio.wav2vec2_features(samples, sr, fps, options["wav2vec_model_dir"], frames=frames)
     return audio.audio_features(samples, sr, fps, frames=frames)

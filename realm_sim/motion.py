@@ -90,6 +90,12 @@ def load_motion_npz(path: str | os.PathLike) -> FaceMotion:
     for key in (r_key, "fps"):
         if key not in arrays:
             raise InputError(f"{path}: missing array '{key}'")
+    for key in (x_key, r_key, "fps", "gate"):
+        dtype = np.asarray(arrays[key]).dtype if key in arrays else None
+        if dtype is not None and not (np.issubdtype(dtype, np.number) or dtype == bool):
+            raise InputError(f"{path}: array '{key}' must hold numbers, not {dtype}")
+    if np.asarray(arrays["fps"]).size != 1:
+        raise InputError(f"{path}: array 'fps' must be one number")
     x = np.asarray(arrays[x_key], dtype=np.float64)
     names = tuple(str(n) for n in arrays["names"]) if "names" in arrays else (
         constants.ARKIT_BLENDSHAPES if x_key == "blendshapes" else tuple(f"exp{i}" for i in range(x.shape[-1])))
@@ -102,7 +108,10 @@ def load_motion_npz(path: str | os.PathLike) -> FaceMotion:
 
 
 def save_motion_npz(path: str | os.PathLike, motion: FaceMotion) -> None:
-    """Write face motion atomically, with the robot preset's keys when it is the robot preset."""
+    """Write face motion atomically to `path` (which must end in .npz), with the robot preset's keys when it
+    is the robot preset."""
+    if Path(path).suffix != ".npz":
+        raise InputError(f"{path}: face motion is written as .npz; give a path ending in .npz")
     validate_motion(motion, str(path))
     keys = ("blendshapes", "head") if motion.is_robot_preset else ("expression", "pose")
     arrays = {keys[0]: np.asarray(motion.expression, dtype=np.float32),
@@ -110,7 +119,7 @@ def save_motion_npz(path: str | os.PathLike, motion: FaceMotion) -> None:
               "fps": np.float64(motion.fps), "names": np.array(motion.names)}
     if motion.gate is not None:
         arrays["gate"] = np.asarray(motion.gate, dtype=np.float32)
-    save_npz(Path(path).with_suffix(".npz"), arrays)
+    save_npz(path, arrays)
 
 
 def neutral_motion(frames: int, fps: float = constants.DEFAULT_FPS) -> FaceMotion:

@@ -73,6 +73,14 @@ def test_synthetic_missing_file_and_empty_split_are_named(synth_root, tmp_path):
     (broken / "dataset.json").write_text(json.dumps(meta))
     with pytest.raises(InputError, match="split 'test' has no clips"):
         open_dataset(broken)
+    meta["splits"]["test"] = json.loads((synth_root / "dataset.json").read_text())["splits"]["test"]
+    (broken / "dataset.json").write_text(json.dumps(meta))
+    shutil.copy(synth_root / victim.relative_to(broken), victim)
+    wav = victim.with_name("speaker.wav")
+    samples, rate = audio.load_wav(wav)
+    audio.save_wav(wav, samples[: rate // 2], rate)  # 0.5 s of audio under seconds of motion
+    with pytest.raises(InputError, match="speaker.wav: 15 frames of audio but the motion has"):
+        open_dataset(broken).clips("test")
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("hello")
     with pytest.raises(InputError, match="RLD_data.csv"):

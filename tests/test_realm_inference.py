@@ -96,6 +96,27 @@ def test_bad_input(files, tmp_path):
     assert not (tmp_path / "a.npz").exists() and not (tmp_path / "b.npz").exists()
 
 
+def test_generate_refuses_bad_arguments_without_touching_files(files, tmp_path):
+    """An --out that is not .npz is refused (it used to be written as <stem>.npz over an existing file),
+    and bad --threads / --seed values are usage errors, not tracebacks."""
+    wav, ckpt = str(files / "speech.wav"), str(files / "tiny.pt")
+    mine = tmp_path / "mine.npz"
+    mine.write_bytes(b"the user's file")
+    for out in ("mine.txt", "mine", "mine.NPZ"):
+        assert cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--out", str(tmp_path / out),
+                         "--overwrite"]) == 2
+    assert mine.read_bytes() == b"the user's file" and sorted(p.name for p in tmp_path.iterdir()) == ["mine.npz"]
+    for flag, value in (("--threads", "0"), ("--seed", "-1"), ("--seed", str(2**64))):
+        with pytest.raises(SystemExit) as exit_info:
+            cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--out", str(tmp_path / "a.npz"), flag, value])
+        assert exit_info.value.code == 2
+    history = tmp_path / "strings.npz"
+    np.savez(history, blendshapes=np.full((2, 52), "x"), head=np.zeros((2, 3)), fps=30.0)
+    assert cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--history", str(history),
+                     "--out", str(tmp_path / "a.npz")]) == 2
+    assert not (tmp_path / "a.npz").exists()
+
+
 def test_streaming_matches_offline_with_fixed_latency(files):
     p = RealmPolicy.load(files / "tiny.pt")
     samples, sr = audio.load_wav(files / "speech.wav")
@@ -134,6 +155,11 @@ def test_batch_generate_one_file_per_clip(files, tmp_path):
         assert m.frames == clip.frames and m.gate is not None
     assert cli.main(["generate", "--data", str(data), "--split", "test", "--checkpoint", str(files / "vico.pt"),
                      "--out", str(tmp_path / "gen2")]) == 2  # a vico checkpoint on robot data
+    history = tmp_path / "h.npz"
+    save_motion_npz(history, FaceMotion(np.zeros((2, 52)), np.zeros((2, 3)), 30.0))
+    assert cli.main(["generate", "--data", str(data), "--checkpoint", str(files / "tiny.pt"), "--history",
+                     str(history), "--out", str(tmp_path / "gen3")]) == 2  # batch mode seeds from the truth
+    assert not (tmp_path / "gen2").exists() and not (tmp_path / "gen3").exists()
 
 
 @pytest.fixture(scope="module")

@@ -165,6 +165,20 @@ def test_vico_size_within_3_percent_of_paper_and_macs_match_flop_counter():
     assert counts["aten.convolution"] + counts.get("aten.mm", 0) + counts.get("aten.addmm", 0) == 2 * dense
 
 
+def test_model_info_refuses_bad_configs_in_one_line(tmp_path, capsys):
+    """model-info: a config that is not an object of fields, or whose fields are out of range, is exit 2."""
+    from realm_sim import cli
+    cases = {"list.json": "[1, 2]", "heads.json": '{"heads": 3}', "type.json": '{"width": "big"}',
+             "nested.json": '{"train": {}, "model": {"decoder_layers": 0}}'}
+    for name, text in cases.items():
+        (tmp_path / name).write_text(text)
+        assert cli.main(["model-info", "--preset", "robot", "--config", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and name in err, err
+    (tmp_path / "run.json").write_text('{"train": {}, "model": {"decoder_ff": 64}}')  # a run's config.json
+    assert cli.main(["model-info", "--preset", "robot", "--config", str(tmp_path / "run.json")]) == 0
+
+
 @pytest.mark.parametrize("switch", [None, "gated_fusion", "shifted_attention"])
 def test_fast_rollout_matches_the_modules_window_after_window(switch):
     cfg = tiny(**({switch: False} if switch else {}))

@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -14,7 +15,7 @@ import torch
 
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
-from policies.realm.checkpoint import read_checkpoint
+from policies.realm.checkpoint import read_checkpoint, save_checkpoint
 from policies.realm.train import TrainConfig, Trainer
 from realm_tiny import TINY, one_thread  # noqa: F401 (one_thread: autouse fixture)
 
@@ -113,10 +114,40 @@ def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
 
 @pytest.mark.parametrize("model, message", [({"heads": 2}, "alibi_slopes has 4 slopes for 2 heads"),
                                             ({"width": 30}, "width 30 is not a multiple of heads 4"),
-                                            ({"lstm_width": 8}, "unknown REALM config fields: lstm_width")])
+                                            ({"lstm_width": 8}, "unknown REALM config fields: lstm_width"),
+                                            ({"width": 0}, "width must be an integer >= 1, got 0"),
+                                            ({"decoder_layers": 0}, "decoder_layers must be an integer >= 1"),
+                                            ({"lstm_hidden": 2.5}, "lstm_hidden must be an integer"),
+                                            ({"dropout": 2.0}, r"dropout must be a number in \[0, 1\)"),
+                                            ({"delay_frames": 16}, "delay_frames 16 must be below the window"),
+                                            ({"window": 1}, "window must be at least 2 frames"),
+                                            ({"gated_fusion": "yes"}, "gated_fusion must be true or false"),
+                                            ({"alibi_slopes": [float("nan")] * 4}, "alibi_slopes must be finite"),
+                                            ({"width": 31, "heads": 1, "alibi_slopes": [1]}, "width 31 must be even")])
 def test_bad_model_config_is_a_one_line_input_error(model, message):
     with pytest.raises(InputError, match=message):
         Trainer(toy_dataset(), TrainConfig(model=model, stage1_epochs=1, stage2_epochs=0), progress=False)
+
+
+def test_diverging_or_mismatched_runs_are_input_errors_and_leave_no_run_folder(tmp_path):
+    """A loss that is no longer finite stops the run with a one-line error; the run folder (with its
+    config.json) appears only with the first epoch's checkpoint. A run of other dimensions does not resume."""
+    config = TrainConfig(model=TINY, stage1_epochs=2, stage2_epochs=0, stage1_lr=1e10, warmup_fraction=0.0,
+                         batch_size=8, stride_frames=8)
+    with pytest.raises(InputError, match=r"epoch 1: .* not finite \(training diverged"):
+        Trainer(toy_dataset(), config, tmp_path / "diverged", progress=False).run()
+    assert not (tmp_path / "diverged").exists()
+    small = TrainConfig(model=TINY, stage1_epochs=1, stage2_epochs=0, batch_size=8, stride_frames=8)
+    Trainer(toy_dataset(), small, tmp_path / "run", progress=False).run()
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["checkpoint.pt", "config.json", "log.csv",
+                                                                     "model.pt"]
+    wider = TrainConfig(model={**TINY, "decoder_ff": 48}, stage1_epochs=1, stage2_epochs=0, batch_size=8,
+                        stride_frames=8)
+    data = read_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    data["train_config"] = asdict(wider)  # the same training settings, another model
+    save_checkpoint(tmp_path / "run" / "checkpoint.pt", data)
+    with pytest.raises(InputError, match="does not fit this data set's dimensions or the config's model"):
+        Trainer(toy_dataset(), wider, tmp_path / "run", resume=True, progress=False)
 
 
 def test_two_process_ddp_run(tmp_path):

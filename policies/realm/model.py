@@ -55,11 +55,30 @@ class RealmConfig:
     modulated_noise: bool = True  # False: gamma, beta are learned constants, not functions of audio
 
     def __post_init__(self):
+        for f in fields(self):  # types and ranges first: a bad value must not reach a layer's constructor
+            value = getattr(self, f.name)
+            if f.type == "bool" and not isinstance(value, bool):
+                raise ValueError(f"{f.name} must be true or false, got {value!r}")
+            if f.type == "int" and (isinstance(value, bool) or not isinstance(value, int)
+                                    or value < (0 if f.name == "delay_frames" else 1)):
+                raise ValueError(f"{f.name} must be an integer >= {0 if f.name == 'delay_frames' else 1}, "
+                                 f"got {value!r}")
+        if not (isinstance(self.dropout, (int, float)) and not isinstance(self.dropout, bool)
+                and 0 <= self.dropout < 1):
+            raise ValueError(f"dropout must be a number in [0, 1), got {self.dropout!r}")
+        if self.window < 2:
+            raise ValueError(f"window must be at least 2 frames, got {self.window}")
+        if self.delay_frames >= self.window:  # no query-key pair of a window is that far apart
+            raise ValueError(f"delay_frames {self.delay_frames} must be below the window ({self.window} frames)")
+        if self.width % 2:  # the sinusoidal positional code pairs sine and cosine channels
+            raise ValueError(f"width {self.width} must be even")
         for name in ("width", "refine_channels"):
             if getattr(self, name) % self.heads:
                 raise ValueError(f"{name} {getattr(self, name)} is not a multiple of heads {self.heads}")
         if self.shifted_attention and len(self.alibi_slopes) != self.heads:
             raise ValueError(f"alibi_slopes has {len(self.alibi_slopes)} slopes for {self.heads} heads")
+        if not all(isinstance(m, (int, float)) and math.isfinite(m) and m >= 0 for m in self.alibi_slopes):
+            raise ValueError(f"alibi_slopes must be finite numbers >= 0, got {list(self.alibi_slopes)}")
 
     @property
     def motion_dim(self) -> int:
@@ -72,13 +91,19 @@ class RealmConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RealmConfig":
+        if not isinstance(d, dict):
+            raise ValueError(f"expected an object of REALM config fields, got {type(d).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown REALM config fields: {', '.join(unknown)}")
         d = dict(d)
         if "alibi_slopes" in d:
-            d["alibi_slopes"] = tuple(float(s) for s in d["alibi_slopes"])
+            slopes = d["alibi_slopes"]
+            if not isinstance(slopes, (list, tuple)) or not all(
+                    isinstance(m, (int, float)) and not isinstance(m, bool) for m in slopes):
+                raise ValueError(f"alibi_slopes must be a list of numbers, got {slopes!r}")
+            d["alibi_slopes"] = tuple(float(m) for m in slopes)
         return cls(**d)
 
     @classmethod

@@ -31,6 +31,7 @@ from torch.utils.data.distributed import DistributedSampler
 from tqdm import tqdm
 
 from realm_sim import metrics
+from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 from policies.realm.checkpoint import (Normalization, generator_payload, read_checkpoint, save_checkpoint)
 from policies.realm.model import Discriminator, RealmConfig, RealmGenerator
@@ -136,7 +137,9 @@ def segments(clips, window: int, k: int, stride: int) -> tuple[torch.Tensor, tor
             audio.append(a[s + window:s + length])
             motion.append(m[s:s + length])
     if not audio:
-        raise InputError(f"no clip is long enough for a training segment of {length} frames")
+        raise InputError(f"no clip is long enough for a training segment of {length} frames (a window of history "
+                         f"and segment_windows = {k} windows of {window}); lower segment_windows in the training "
+                         f"config")
     return torch.from_numpy(np.stack(audio)), torch.from_numpy(np.stack(motion))
 
 
@@ -225,12 +228,8 @@ class Trainer:
         self._new_optimizers()
         if resume:
             self._resume()
-        elif self.out is not None and self.rank == 0:
-            if self.out.exists() and any(self.out.iterdir()):
-                raise InputError(f"{self.out}: run folder exists and is not empty (pass --resume to continue it)")
-            self.out.mkdir(parents=True, exist_ok=True)
-            (self.out / "config.json").write_text(json.dumps({"train": asdict(config), "model": cfg.to_dict()},
-                                                             indent=2))
+        elif self.out is not None and self.rank == 0 and self.out.exists() and any(self.out.iterdir()):
+            raise InputError(f"{self.out}: run folder exists and is not empty (pass --resume to continue it)")
 
     # optimisers ---------------------------------------------------------------------------
     def steps_per_epoch(self) -> int:
@@ -282,6 +281,9 @@ class Trainer:
         data = read_checkpoint(path)
         if data.get("train_config") != asdict(self.config):
             raise InputError(f"{path}: the run was started with another training config")
+        if data.get("config") != self.cfg.to_dict():
+            raise InputError(f"{path}: the run's model ({data.get('preset')} preset) does not fit this data set's "
+                             f"dimensions or the config's model fields")
         self.model.load_state_dict(data["generator"])
         if self.disc is not None:
             self.disc.load_state_dict(data["discriminator"])
@@ -298,8 +300,14 @@ class Trainer:
                 self.sched_d.load_state_dict(data["scheduler_d"])
 
     def _write(self, row: dict) -> None:
+        """The epoch's checkpoint and log row; the first one creates the run folder with its config.json, so a
+        run that fails before its first epoch ends leaves nothing behind."""
         if self.out is None or self.rank != 0:
             return
+        if not (self.out / "config.json").exists():
+            self.out.mkdir(parents=True, exist_ok=True)
+            with atomic_path(self.out / "config.json") as tmp:
+                tmp.write_text(json.dumps({"train": asdict(self.config), "model": self.cfg.to_dict()}, indent=2))
         save_checkpoint(self.out / "checkpoint.pt", self._state())
         log = self.out / "log.csv"
         rows = []
@@ -413,6 +421,9 @@ class Trainer:
             self.opt.step()
             self.sched.step()
             terms["train_loss"] = loss.item()
+            if not math.isfinite(terms["train_loss"]):
+                raise InputError(f"epoch {self.epoch + 1}: the training loss is not finite (training diverged; "
+                                 f"lower the learning rates)")
             for key, value in terms.items():
                 sums[key] = sums.get(key, 0.0) + value * b
             n += b
@@ -434,6 +445,9 @@ class Trainer:
             out, _, _ = self.model(a, h, noise)
             preds.append(self.norm.motion_units(out.reshape(a.shape[0], -1, self.cfg.motion_dim)).cpu())
         pred = torch.cat(preds).double().numpy()
+        if not np.isfinite(pred).all():
+            raise InputError(f"epoch {self.epoch}: the model's output is not finite (training diverged; lower the "
+                             f"learning rates)")
         gt = motion[:, self.cfg.window:].double().numpy()
         d_x = self.cfg.expression_dim
         if self.preset == "robot":

@@ -11,6 +11,7 @@ import json
 import sys
 import time
 
+from realm_sim.commands._types import seed
 from realm_sim.errors import InputError
 
 
@@ -19,7 +20,7 @@ def add_arguments(parser) -> None:
     s = sub.add_parser("synth", help="write the synthetic dyadic benchmark (deterministic per seed)")
     s.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
     s.add_argument("--clips", type=int, default=240, help="number of clips (default 240, about 3 hours)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=seed, default=0)
     s.add_argument("--lag-frames", type=int, default=8, help="reaction lag after each cue, frames (default 8)")
     s.add_argument("--fps", type=float, default=30.0)
     s.add_argument("--duration-s", type=float, nargs=2, default=(30.0, 60.0), metavar=("MIN", "MAX"),

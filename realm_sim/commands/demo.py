@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from realm_sim.commands._types import seed
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("--audio", type=Path, default=None,
@@ -21,7 +23,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="run folder (default: runs/demo)")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="policy checkpoint (default: REALM's robot checkpoint in assets/)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of REALM's stochastic refinement")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of REALM's stochastic refinement")
     parser.add_argument("--spec", type=Path, default=None,
                         help="channel spec file (default: models/ameca_channels.yaml)")
     parser.add_argument("--rules", type=Path, default=None,

@@ -2,7 +2,7 @@
 
 Usage:
     realm-sim generate --audio speech.wav --out motion.npz [--checkpoint CKPT] [--history MOTION.npz] [--seed 0]
-    realm-sim generate --data data/synth --split test --out runs/gen [--policy mean | --checkpoint CKPT]
+    realm-sim generate --data data/synth --split test --out runs/gen [--policy mean_listener | --checkpoint CKPT]
 
 One clip: T = floor(duration x fps) frames of face motion (robot preset: blendshapes + head) with the
 gate per frame; no --history starts from the neutral face; no --checkpoint uses the default
@@ -15,20 +15,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from realm_sim.commands._types import at_least, seed
 from realm_sim.errors import InputError
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--audio", help="speaker WAV (single-clip mode)")
     parser.add_argument("--data", help="data set folder (batch mode)")
-    parser.add_argument("--split", default="test", help="split to generate in batch mode (default test)")
+    parser.add_argument("--split", help="split to generate in batch mode (default test)")
     parser.add_argument("--out", required=True, help="output .npz (single clip) or folder (batch)")
     parser.add_argument("--checkpoint", help="policy checkpoint (default: assets/realm_robot.pt)")
     parser.add_argument("--policy", help="a registered policy name to fit on --data's train split instead")
     parser.add_argument("--history", help="listener motion before the clip (.npz); its last W frames are used")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed, default=0)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: fastest at batch 1)")
+    parser.add_argument("--threads", type=at_least(1), default=1, help="torch threads (default 1: fastest at batch 1)")
 
 
 def _policy(args, dataset=None):
@@ -62,10 +63,17 @@ def run(args) -> int:
 
     if bool(args.audio) == bool(args.data):
         raise InputError("give either --audio WAV (one clip) or --data ROOT (batch)")
+    if args.audio and args.split:
+        raise InputError("--split is for batch mode (--data ROOT)")
+    if args.data and args.history:
+        raise InputError("--history is for one clip (--audio): batch mode seeds each clip with its first "
+                         "ground-truth frame")
     if args.audio:
         from realm_sim.audio import audio_features, load_wav
 
         out = Path(args.out)
+        if out.suffix != ".npz":
+            raise InputError(f"{out}: face motion is written as .npz; give a path ending in .npz")
         if out.exists() and not args.overwrite:
             raise InputError(f"{out}: exists (pass --overwrite to replace it)")
         policy = _policy(args)
@@ -85,12 +93,13 @@ def run(args) -> int:
     from realm_sim.datasets import open_dataset
 
     dataset = open_dataset(args.data)
-    clips = dataset.clips(args.split)
+    split = args.split or "test"
+    clips = dataset.clips(split)
     policy = _policy(args, dataset)
     first = clips[0]
     _check(policy, dataset.preset, first.listener_motion.expression.shape[1], first.listener_motion.pose.shape[1],
            first.speaker_features.shape[1])
-    target = Path(args.out) / args.split
+    target = Path(args.out) / split
     with output_folder(target, overwrite=args.overwrite) as tmp:
         for i, clip in enumerate(clips):
             seed_frame = clip.listener_motion

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from realm_sim import constants
+from realm_sim.commands._types import seed
 from realm_sim.errors import InputError
 
 
@@ -41,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="end the run when no audio arrives for S seconds (default 2)")
     parser.add_argument("--neutral-frames", type=int, default=None,
                         help="calibration reference: the first N frames (default: one second)")
-    parser.add_argument("--seed", type=int, default=0, help="the refinement's noise seed")
+    parser.add_argument("--seed", type=seed, default=0, help="the refinement's noise seed")
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument("--realtime", dest="realtime", action="store_true", default=True,
                       help="run on the wall clock (default)")

@@ -28,7 +28,10 @@ def run(args) -> int:
     if args.checkpoint:
         from policies.realm.checkpoint import read_checkpoint
         data = read_checkpoint(args.checkpoint)
-        cfg, preset = RealmConfig.from_dict(data["config"]), data["preset"]
+        try:
+            cfg, preset = RealmConfig.from_dict(data.get("config")), data["preset"]
+        except (ValueError, TypeError) as err:
+            raise InputError(f"{args.checkpoint}: REALM config: {err}") from None
     else:
         overrides = {}
         if args.config:
@@ -36,12 +39,15 @@ def run(args) -> int:
                 overrides = json.loads(Path(args.config).read_text())
             except (OSError, ValueError) as err:
                 raise InputError(f"{args.config}: not a readable JSON file ({err})") from None
-            overrides = overrides.get("model", overrides)
+            if not isinstance(overrides, dict) or not isinstance(overrides.get("model", overrides), dict):
+                raise InputError(f"{args.config}: expected an object of REALM model fields (or a run's config.json)")
+            overrides = dict(overrides.get("model", overrides))
             for key in ("audio_dim", "expression_dim", "pose_dim"):
                 overrides.pop(key, None)
         try:
-            cfg, preset = RealmConfig.for_preset(args.preset, **overrides), args.preset
-        except TypeError as err:
+            base = RealmConfig.for_preset(args.preset).to_dict()
+            cfg, preset = RealmConfig.from_dict({**base, **overrides}), args.preset
+        except (ValueError, TypeError) as err:
             raise InputError(f"{args.config}: {err}") from None
     report = {"preset": preset, **model_size(cfg)}
     print(json.dumps(report, indent=2))

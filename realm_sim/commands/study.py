@@ -22,6 +22,7 @@ import json
 from pathlib import Path
 
 from realm_sim.atomic import atomic_path
+from realm_sim.commands._types import seed
 from realm_sim.errors import InputError
 
 
@@ -36,7 +37,7 @@ def add_arguments(parser) -> None:
     make.add_argument("--clips", type=int, default=5, help="number of clips (default: 5)")
     make.add_argument("--out", required=True, type=Path, help="rater folder: videos, ratings.csv, instructions.md")
     make.add_argument("--key", type=Path, help="answer key (default: <out>.key.json, beside the folder)")
-    make.add_argument("--seed", type=int, default=0, help="seed of the clip choice and panel order")
+    make.add_argument("--seed", type=seed, default=0, help="seed of the clip choice and panel order")
     make.add_argument("--attention-checks", type=int, default=0, metavar="K",
                       help="add K attention-check clips that ask for a given score (default: 0)")
     make.add_argument("--size", default="320x320", help="panel size WxH in pixels (default: 320x320)")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from realm_sim.commands._types import at_least
 from realm_sim.errors import InputError
 
 
@@ -22,8 +23,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="run folder (new, or the one to --resume)")
     parser.add_argument("--config", help="JSON file of TrainConfig fields; 'model' holds REALM model fields")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    parser.add_argument("--stop-after-epochs", type=int, help="stop once this many epochs in all are done")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--stop-after-epochs", type=at_least(1), help="stop once this many epochs in all are done")
+    parser.add_argument("--threads", type=at_least(1), default=1,
                         help="torch threads per process (default 1: fastest for this small model; scale with torchrun)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar or per-epoch lines")
 

@@ -1,0 +1,28 @@
+"""argparse types shared by the commands: checked integers, so a bad value is a usage error, not a traceback."""
+
+from __future__ import annotations
+
+import argparse
+
+SEED_LIMIT = 2**32  # seeds are 0 .. 2^32 - 1 (torch, numpy and the batch mode's seed + clip index all take them)
+
+
+def at_least(least: int):
+    """An integer type that refuses values below `least`."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+        if value < least:
+            raise argparse.ArgumentTypeError(f"must be at least {least}, got {value}")
+        return value
+    return parse
+
+
+def seed(text: str) -> int:
+    """A random seed: an integer in [0, 2^32)."""
+    value = at_least(0)(text)
+    if value >= SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"must be below 2^32, got {value}")
+    return value
