@@ -111,7 +111,7 @@ def save_motion_npz(path: str | os.PathLike, motion: FaceMotion) -> None:
     """Write face motion atomically to `path` (which must end in .npz), with the robot preset's keys when it
     is the robot preset."""
     if Path(path).suffix != ".npz":
-        raise InputError(f"{path}: face motion is written as .npz; give a path ending in .npz")
+        raise InputError(f"{path}: face motion is written as a .npz file; give a file name ending in .npz")
     validate_motion(motion, str(path))
     keys = ("blendshapes", "head") if motion.is_robot_preset else ("expression", "pose")
     arrays = {keys[0]: np.asarray(motion.expression, dtype=np.float32),

@@ -106,6 +106,10 @@ def test_generate_refuses_bad_arguments_without_touching_files(files, tmp_path):
         assert cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--out", str(tmp_path / out),
                          "--overwrite"]) == 2
     assert mine.read_bytes() == b"the user's file" and sorted(p.name for p in tmp_path.iterdir()) == ["mine.npz"]
+    (tmp_path / "link.npz").symlink_to(tmp_path / "nowhere.npz")  # a dangling link exists too
+    assert cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--out", str(tmp_path / "link.npz")]) == 2
+    assert (tmp_path / "link.npz").is_symlink()
+    (tmp_path / "link.npz").unlink()
     for flag, value in (("--threads", "0"), ("--seed", "-1"), ("--seed", str(2**64))):
         with pytest.raises(SystemExit) as exit_info:
             cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--out", str(tmp_path / "a.npz"), flag, value])

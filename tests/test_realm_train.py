@@ -120,7 +120,7 @@ def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
                                             ({"lstm_hidden": 2.5}, "lstm_hidden must be an integer"),
                                             ({"dropout": 2.0}, r"dropout must be a number in \[0, 1\)"),
                                             ({"delay_frames": 16}, "delay_frames 16 must be below the window"),
-                                            ({"window": 1}, "window must be at least 2 frames"),
+                                            ({"window": 1}, "window must be an integer >= 2, got 1"),
                                             ({"gated_fusion": "yes"}, "gated_fusion must be true or false"),
                                             ({"alibi_slopes": [float("nan")] * 4}, "alibi_slopes must be finite"),
                                             ({"width": 31, "heads": 1, "alibi_slopes": [1]}, "width 31 must be even")])
@@ -141,6 +141,9 @@ def test_diverging_or_mismatched_runs_are_input_errors_and_leave_no_run_folder(t
     Trainer(toy_dataset(), small, tmp_path / "run", progress=False).run()
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["checkpoint.pt", "config.json", "log.csv",
                                                                      "model.pt"]
+    Trainer(toy_dataset(), TrainConfig(model=TINY, stage1_epochs=0, stage2_epochs=0), tmp_path / "untrained",
+            progress=False).run()
+    assert sorted(p.name for p in (tmp_path / "untrained").iterdir()) == ["config.json", "model.pt"]
     wider = TrainConfig(model={**TINY, "decoder_ff": 48}, stage1_epochs=1, stage2_epochs=0, batch_size=8,
                         stride_frames=8)
     data = read_checkpoint(tmp_path / "run" / "checkpoint.pt")

@@ -59,15 +59,12 @@ class RealmConfig:
             value = getattr(self, f.name)
             if f.type == "bool" and not isinstance(value, bool):
                 raise ValueError(f"{f.name} must be true or false, got {value!r}")
-            if f.type == "int" and (isinstance(value, bool) or not isinstance(value, int)
-                                    or value < (0 if f.name == "delay_frames" else 1)):
-                raise ValueError(f"{f.name} must be an integer >= {0 if f.name == 'delay_frames' else 1}, "
-                                 f"got {value!r}")
+            least = {"delay_frames": 0, "window": 2}.get(f.name, 1)
+            if f.type == "int" and (isinstance(value, bool) or not isinstance(value, int) or value < least):
+                raise ValueError(f"{f.name} must be an integer >= {least}, got {value!r}")
         if not (isinstance(self.dropout, (int, float)) and not isinstance(self.dropout, bool)
                 and 0 <= self.dropout < 1):
             raise ValueError(f"dropout must be a number in [0, 1), got {self.dropout!r}")
-        if self.window < 2:
-            raise ValueError(f"window must be at least 2 frames, got {self.window}")
         if self.delay_frames >= self.window:  # no query-key pair of a window is that far apart
             raise ValueError(f"delay_frames {self.delay_frames} must be below the window ({self.window} frames)")
         if self.width % 2:  # the sinusoidal positional code pairs sine and cosine channels

@@ -138,8 +138,8 @@ def segments(clips, window: int, k: int, stride: int) -> tuple[torch.Tensor, tor
             motion.append(m[s:s + length])
     if not audio:
         raise InputError(f"no clip is long enough for a training segment of {length} frames (a window of history "
-                         f"and segment_windows = {k} windows of {window}); lower segment_windows in the training "
-                         f"config")
+                         f"and segment_windows = {k} windows of {window}); use longer clips, or lower segment_windows "
+                         f"or the model's window in the training config")
     return torch.from_numpy(np.stack(audio)), torch.from_numpy(np.stack(motion))
 
 
@@ -299,15 +299,19 @@ class Trainer:
                 self.opt_d.load_state_dict(data["optimizer_d"])
                 self.sched_d.load_state_dict(data["scheduler_d"])
 
+    def _write_config(self) -> None:
+        """Create the run folder with its config.json, once."""
+        if not (self.out / "config.json").exists():
+            self.out.mkdir(parents=True, exist_ok=True)
+            with atomic_path(self.out / "config.json") as tmp:
+                tmp.write_text(json.dumps({"train": asdict(self.config), "model": self.cfg.to_dict()}, indent=2))
+
     def _write(self, row: dict) -> None:
         """The epoch's checkpoint and log row; the first one creates the run folder with its config.json, so a
         run that fails before its first epoch ends leaves nothing behind."""
         if self.out is None or self.rank != 0:
             return
-        if not (self.out / "config.json").exists():
-            self.out.mkdir(parents=True, exist_ok=True)
-            with atomic_path(self.out / "config.json") as tmp:
-                tmp.write_text(json.dumps({"train": asdict(self.config), "model": self.cfg.to_dict()}, indent=2))
+        self._write_config()
         save_checkpoint(self.out / "checkpoint.pt", self._state())
         log = self.out / "log.csv"
         rows = []
@@ -482,6 +486,7 @@ class Trainer:
             if self.world > 1:
                 dist.barrier()
         if self.epoch >= self.total and self.out is not None and self.rank == 0:
+            self._write_config()  # a run of 0 epochs writes no checkpoint
             save_checkpoint(self.out / "model.pt",
                             generator_payload(self.model, self.norm, self.preset, self.fps, self.names))
         return self.model.eval()

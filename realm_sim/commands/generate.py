@@ -73,8 +73,8 @@ def run(args) -> int:
 
         out = Path(args.out)
         if out.suffix != ".npz":
-            raise InputError(f"{out}: face motion is written as .npz; give a path ending in .npz")
-        if out.exists() and not args.overwrite:
+            raise InputError(f"{out}: face motion is written as a .npz file; give a file name ending in .npz")
+        if (out.exists() or out.is_symlink()) and not args.overwrite:
             raise InputError(f"{out}: exists (pass --overwrite to replace it)")
         policy = _policy(args)
         samples, rate = load_wav(args.audio)
