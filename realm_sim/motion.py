@@ -107,11 +107,17 @@ def load_motion_npz(path: str | os.PathLike) -> FaceMotion:
     return validate_motion(motion, str(path))
 
 
-def save_motion_npz(path: str | os.PathLike, motion: FaceMotion) -> None:
-    """Write face motion atomically to `path` (which must end in .npz), with the robot preset's keys when it
-    is the robot preset."""
+def motion_npz_path(path: str | os.PathLike) -> Path:
+    """`path` as a face-motion output, which must be a file name ending in .npz (written as given)."""
     if Path(path).suffix != ".npz":
         raise InputError(f"{path}: face motion is written as a .npz file; give a file name ending in .npz")
+    return Path(path)
+
+
+def save_motion_npz(path: str | os.PathLike, motion: FaceMotion) -> None:
+    """Write face motion atomically to `path` (`motion_npz_path`), with the robot preset's keys when it is the
+    robot preset."""
+    path = motion_npz_path(path)
     validate_motion(motion, str(path))
     keys = ("blendshapes", "head") if motion.is_robot_preset else ("expression", "pose")
     arrays = {keys[0]: np.asarray(motion.expression, dtype=np.float32),

@@ -57,7 +57,7 @@ def _check(policy, preset: str, expression_dim: int, pose_dim: int, audio_dim: i
 def run(args) -> int:
     import torch
 
-    from realm_sim.motion import load_motion_npz, save_motion_npz
+    from realm_sim.motion import load_motion_npz, motion_npz_path, save_motion_npz
 
     torch.set_num_threads(args.threads)
 
@@ -71,9 +71,7 @@ def run(args) -> int:
     if args.audio:
         from realm_sim.audio import audio_features, load_wav
 
-        out = Path(args.out)
-        if out.suffix != ".npz":
-            raise InputError(f"{out}: face motion is written as a .npz file; give a file name ending in .npz")
+        out = motion_npz_path(args.out)
         if (out.exists() or out.is_symlink()) and not args.overwrite:
             raise InputError(f"{out}: exists (pass --overwrite to replace it)")
         policy = _policy(args)
