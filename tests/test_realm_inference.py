@@ -110,6 +110,10 @@ def test_generate_refuses_bad_arguments_without_touching_files(files, tmp_path):
     assert cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--out", str(tmp_path / "link.npz")]) == 2
     assert (tmp_path / "link.npz").is_symlink()
     (tmp_path / "link.npz").unlink()
+    (tmp_path / "folder.npz").mkdir()
+    assert cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--out", str(tmp_path / "folder.npz"),
+                     "--overwrite"]) == 2
+    (tmp_path / "folder.npz").rmdir()
     for flag, value in (("--threads", "0"), ("--seed", "-1"), ("--seed", str(2**64))):
         with pytest.raises(SystemExit) as exit_info:
             cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--out", str(tmp_path / "a.npz"), flag, value])

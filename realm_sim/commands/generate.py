@@ -72,6 +72,8 @@ def run(args) -> int:
         from realm_sim.audio import audio_features, load_wav
 
         out = motion_npz_path(args.out)
+        if out.is_dir():
+            raise InputError(f"{out}: is a folder; give a file name ending in .npz")
         if (out.exists() or out.is_symlink()) and not args.overwrite:
             raise InputError(f"{out}: exists (pass --overwrite to replace it)")
         policy = _policy(args)
