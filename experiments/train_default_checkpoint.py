@@ -220,8 +220,7 @@ def channel_groups(predictions: list, dataset, split: str = "test") -> dict:
     names = constants.ARKIT_BLENDSHAPES
     pred = [np.asarray(p.expression, np.float64) for p in predictions]
     gt = [np.asarray(c.listener_motion.expression, np.float64) for c in dataset.clips(split)]
-    per_channel = lambda seqs: np.mean([np.var(s - s[:1], axis=0) for s in seqs], axis=0)  # noqa: E731
-    var_p, var_g = per_channel(pred), per_channel(gt)
+    var_p, var_g = metrics.temporal_variance_per_dimension(pred), metrics.temporal_variance_per_dimension(gt)
     l1 = np.abs(np.concatenate(pred) - np.concatenate(gt)).mean(axis=0)  # pooled over frames, as metrics.l1
     member = {g: np.array([n.startswith(prefixes) for n in names]) for g, prefixes in CHANNEL_GROUPS.items()}
     member["other"] = ~np.any(list(member.values()), axis=0)

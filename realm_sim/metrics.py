@@ -131,8 +131,13 @@ def rpcc(pred: Sequence[np.ndarray], gt: Sequence[np.ndarray], speaker: Sequence
 
 def temporal_variance(seqs: Sequence[np.ndarray]) -> float:
     """Per sequence the variance over time of each dimension, averaged over dimensions, then over sequences."""
+    return float(np.mean(temporal_variance_per_dimension(seqs)))
+
+
+def temporal_variance_per_dimension(seqs: Sequence[np.ndarray]) -> np.ndarray:
+    """Per dimension the variance over time, averaged over sequences (D,)."""
     # Variance is shift-invariant; centring on the first frame first makes a constant sequence exactly 0.
-    return float(np.mean([np.mean(np.var(_centred(s), axis=0)) for s in seqs]))
+    return np.mean([np.var(_centred(s), axis=0) for s in seqs], axis=0)
 
 
 def _centred(seq: np.ndarray) -> np.ndarray:
