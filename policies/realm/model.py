@@ -11,6 +11,7 @@ and the shifted-ALiBi bias -m_h |(i - j) - tau| centres that attention on speake
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
 
@@ -754,3 +755,15 @@ class Discriminator(nn.Module):
         velocity = expression[:, 1:] - expression[:, :-1]
         x = torch.cat([expression[:, 1:], velocity], dim=-1).transpose(1, 2)
         return self.net(x).squeeze(1)
+
+
+def check_fits_in_memory(cfg: RealmConfig, bytes_per_parameter: int) -> None:
+    """ValueError if the generator and discriminator, at `bytes_per_parameter` each (4 for the weights,
+    16 for training: weights, gradients and AdamW's two moments), exceed this machine's physical memory.
+    The count builds the modules on the meta device, so nothing is allocated."""
+    with torch.device("meta"):
+        count = sum(p.numel() for m in (RealmGenerator(cfg), Discriminator(cfg)) for p in m.parameters())
+    memory_bytes = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if count * bytes_per_parameter > memory_bytes:
+        raise ValueError(f"a model of {count:,} parameters needs {count * bytes_per_parameter / 2**30:,.1f} GiB, "
+                         f"more than this machine's {memory_bytes / 2**30:.1f} GiB")

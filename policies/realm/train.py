@@ -34,7 +34,7 @@ from realm_sim import metrics
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 from policies.realm.checkpoint import (Normalization, generator_payload, read_checkpoint, save_checkpoint)
-from policies.realm.model import Discriminator, RealmConfig, RealmGenerator
+from policies.realm.model import Discriminator, RealmConfig, RealmGenerator, check_fits_in_memory
 
 LOG_COLUMNS = ("epoch", "stage", "lr", "seconds", "train_loss", "train_l1", "train_velocity", "train_boundary",
                "train_adversarial", "train_discriminator", "val_l1_exp", "val_l1_pose", "val_fd_dfm_exp",
@@ -208,6 +208,7 @@ class Trainer:
         try:
             cfg = RealmConfig.from_dict({**config.model, "audio_dim": first[0].shape[1], "expression_dim": d_x,
                                          "pose_dim": first[1].shape[1] - d_x})
+            check_fits_in_memory(cfg, bytes_per_parameter=16)
         except (ValueError, TypeError) as err:
             raise InputError(f"training config, model: {err}") from None
         check_clips(train + list(val), cfg)

@@ -22,7 +22,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from policies.realm.model import RealmConfig
+    from policies.realm.model import RealmConfig, check_fits_in_memory
     from policies.realm.size import model_size
 
     if args.checkpoint:
@@ -49,6 +49,10 @@ def run(args) -> int:
             cfg, preset = RealmConfig.from_dict({**base, **overrides}), args.preset
         except (ValueError, TypeError) as err:
             raise InputError(f"{args.config}: {err}") from None
+    try:
+        check_fits_in_memory(cfg, bytes_per_parameter=4)
+    except ValueError as err:
+        raise InputError(f"{args.checkpoint or args.config}: {err}") from None
     report = {"preset": preset, **model_size(cfg)}
     print(json.dumps(report, indent=2))
     return 0
