@@ -20,7 +20,7 @@ from realm_sim.errors import InputError
 def atomic_path(path: str | os.PathLike):
     """Yield a temporary path beside `path`; rename it onto `path` only if the block succeeds."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_parent(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
     try:
@@ -42,7 +42,7 @@ def output_folder(path: str | os.PathLike, overwrite: bool = False):
     path = Path(path)
     if path.exists() and (not path.is_dir() or any(path.iterdir())) and not overwrite:
         raise InputError(f"{path}: output exists and is not empty (pass --overwrite to replace it)")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_parent(path)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
@@ -60,6 +60,17 @@ def output_folder(path: str | os.PathLike, overwrite: bool = False):
             os.replace(tmp, path)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def make_parent(path: Path) -> None:
+    """Create the folders above `path`; one that cannot be made is an InputError naming it."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        blocker = next((p for p in [path.parent, *path.parent.parents] if p.exists()), path.parent)
+        if not blocker.is_dir():
+            raise InputError(f"{path}: cannot create its folder, {blocker} is a file") from None
+        raise InputError(f"{path}: cannot create its folder {path.parent} ({err.strerror})") from None
 
 
 def _umask() -> int:

@@ -200,3 +200,15 @@ def test_command_file_in_another_channel_order_is_reordered(tmp_path):
     u[2, 0] = 1.0 + 1e-10  # jaw_pitch over q_max by less than 1e-9 of its span: accepted as given
     np.savez(path, channels=np.array(SPEC.names), commands=u, rate_hz=RATE)
     assert runlog.load_commands(path, SPEC)[2, 0] == 1.0 + 1e-10
+
+
+def test_an_output_below_a_file_is_an_input_error_naming_the_file(tmp_path):
+    from realm_sim.atomic import atomic_path
+    (tmp_path / "notes.txt").write_text("the user's")
+    with pytest.raises(InputError, match=r"run: cannot create its folder, .*notes.txt is a file"):
+        with output_folder(tmp_path / "notes.txt" / "sub" / "run"):
+            pass
+    with pytest.raises(InputError, match=r"x.npz: cannot create its folder, .*notes.txt is a file"):
+        with atomic_path(tmp_path / "notes.txt" / "x.npz"):
+            pass
+    assert (tmp_path / "notes.txt").read_text() == "the user's"
