@@ -25,6 +25,7 @@ MEL_FMIN_HZ = 0.0
 MEL_FMAX_HZ = 8000.0  # capped at the Nyquist frequency of the file
 LOG_FLOOR = 1e-10
 WAV2VEC_RATE_HZ = 16000
+MIN_SAMPLE_RATE_HZ = 8000  # telephone speech; below it the log-mel bands above 4 kHz would be empty
 _CHUNK_FRAMES = 2048  # frames per FFT batch (bounds memory on long clips)
 
 
@@ -41,8 +42,8 @@ def load_wav(path: str | os.PathLike) -> tuple[np.ndarray, int]:
             rate, data = scipy.io.wavfile.read(path, mmap=False)
         except Exception as err:  # ValueError, struct.error, WavFileWarning: all mean "bad file"
             raise InputError(f"{path}: not a readable WAV file ({err})") from None
-    if rate <= 0:
-        raise InputError(f"{path}: sample rate is {rate} Hz (must be positive)")
+    if rate < MIN_SAMPLE_RATE_HZ:
+        raise InputError(f"{path}: sample rate is {rate} Hz (speech audio needs at least {MIN_SAMPLE_RATE_HZ} Hz)")
     if data.size == 0:
         raise InputError(f"{path}: WAV file has no samples")
     if data.dtype == np.uint8:
@@ -77,8 +78,8 @@ def frames_for_samples(n_samples: int, sample_rate_hz: float, fps: float) -> int
 
 
 def _check_rates(sample_rate_hz: float, fps: float) -> None:
-    if not (np.isfinite(sample_rate_hz) and sample_rate_hz > 0):
-        raise InputError(f"sample rate must be positive, got {sample_rate_hz}")
+    if not (np.isfinite(sample_rate_hz) and sample_rate_hz >= MIN_SAMPLE_RATE_HZ):
+        raise InputError(f"sample rate must be at least {MIN_SAMPLE_RATE_HZ} Hz, got {sample_rate_hz}")
     if not (np.isfinite(fps) and fps > 0):
         raise InputError(f"fps must be positive, got {fps}")
 

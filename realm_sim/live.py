@@ -48,6 +48,7 @@ import numpy as np
 
 from realm_sim import calibration, retarget, runlog
 from realm_sim.atomic import atomic_path
+from realm_sim.audio import MIN_SAMPLE_RATE_HZ
 from realm_sim.errors import InputError
 from realm_sim.limiter import Limiter
 from realm_sim.motion import FaceMotion
@@ -60,7 +61,7 @@ CHUNK_S = 0.02  # default audio chunk
 MARGIN_S = 0.06  # default playout margin beyond the model's built-in delay
 STALL_TIMEOUT_S = 2.0  # no audio for this long ends the run
 KEY_CHANNELS = ("jaw_pitch", "eyelid_upper_left", "head_pitch", "head_yaw", "lip_corner_raise_left")
-PCM_RATES_HZ = (8000, 192000)  # accepted --stdin-pcm rates
+PCM_RATES_HZ = (MIN_SAMPLE_RATE_HZ, 192000)  # accepted --stdin-pcm rates
 
 
 # --- clocks ------------------------------------------------------------------------------------------

@@ -67,6 +67,8 @@ def test_bad_wavs_name_the_file(tmp_path):
         "truncated.wav": good.read_bytes()[:1000],
         "text.wav": b"this is not a wav file at all",
         "rate0.wav": _wav_header(0, 200) + bytes(200),
+        "rate1.wav": _wav_header(1, 200) + bytes(200),
+        "rate4k.wav": _wav_header(4000, 200) + bytes(200),
         "nosamples.wav": _wav_header(16000, 0),
     }
     for name, data in cases.items():
@@ -75,8 +77,9 @@ def test_bad_wavs_name_the_file(tmp_path):
             audio.load_wav(tmp_path / name)
     with pytest.raises(InputError, match="missing.wav"):
         audio.load_wav(tmp_path / "missing.wav")
-    with pytest.raises(InputError, match="sample rate"):
-        audio.audio_features(np.zeros(100, np.float32), 0, 30.0)
+    for rate in (0, 1, 4000):
+        with pytest.raises(InputError, match="sample rate must be at least 8000 Hz"):
+            audio.audio_features(np.zeros(100, np.float32), rate, 30.0)
 
 
 def test_save_wav_is_deterministic_pcm(tmp_path):
