@@ -76,6 +76,13 @@ def test_bad_input(files, tmp_path):
     nan_history.pose[2, 1] = np.nan
     with pytest.raises(InputError, match="frame 2"):
         p.generate(np.zeros((20, 81), np.float32), 30.0, history=nan_history)
+    for column, value in ((7, 1.5), (7, -0.01), (53, 1e6)):  # a blendshape past [0, 1], a head turned 1e6 rad
+        wild = FaceMotion(np.zeros((4, 52)), np.zeros((4, 3)), 30.0)
+        (wild.expression if column < 52 else wild.pose)[3, column % 52] = value
+        with pytest.raises(InputError, match=f"history: frame 3, column {column} = .* is outside"):
+            p.generate(np.zeros((20, 81), np.float32), 30.0, history=wild)
+    edge = FaceMotion(np.ones((4, 52)), np.full((4, 3), np.pi), 30.0)  # the bounds themselves are accepted
+    assert np.isfinite(p.generate(np.zeros((20, 81), np.float32), 30.0, history=edge).expression).all()
     feats = np.zeros((20, 81), np.float32)
     feats[5, 3] = np.inf
     with pytest.raises(InputError, match="frame 5"):
