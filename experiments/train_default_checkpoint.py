@@ -143,6 +143,9 @@ def references(dataset, split: str = "test") -> dict:
     return {name: {"l1_exp": metrics.l1(x, gt), "var_exp": metrics.temporal_variance(x)} for name, x in seqs.items()}
 
 
+REALM_GAZE_SHARES = (0.5, 0.6, 0.7, 1.0)  # where both of the issue's bars can hold for this checkpoint
+
+
 def oracle_references(predictions: list, dataset, split: str = "test", draws: int = 16) -> dict:
     """What the benchmark's own generator reaches on L1 and variance: each clip's listener redrawn `draws`
     times against the same speaker (synth.redraw_listener), i.e. exact samples of the listener's motion
@@ -151,8 +154,9 @@ def oracle_references(predictions: list, dataset, split: str = "test", draws: in
     error's and L1's optimal predictions); then the median with one draw's blink channels, with its gaze
     channels too at half or full excursion from the median; and REALM's output (`rollouts` of the split)
     with one draw's blink channels, what a refinement that blinks exactly as the generator
-    does would give it, and with the draw's gaze excursions from the median at half size added to its own
-    gaze as well (clipped to the blendshapes' [0, 1]). Figures over draws are averaged."""
+    does would give it, and with the draw's gaze excursions from the median, scaled by each of
+    REALM_GAZE_SHARES, added to its own gaze as well (clipped to the blendshapes' [0, 1]). Figures over
+    draws are averaged."""
     meta = json.loads((Path(dataset.root) / "dataset.json").read_text())
     generator = {k: v for k, v in meta["generator"].items() if k != "version"}
     config = synth.SynthConfig(**{**generator, "duration_s": tuple(generator["duration_s"])})
@@ -178,6 +182,10 @@ def oracle_references(predictions: list, dataset, split: str = "test", draws: in
     def median_with(gaze_share: float):
         return lambda x, i: np.where(blink, x, np.where(gaze, medians[i] + gaze_share * (x - medians[i]), medians[i]))
 
+    def realm_with(gaze_share: float):
+        return lambda x, i: np.where(blink, x, np.where(
+            gaze, np.clip(realm[i] + gaze_share * (x - medians[i]), 0.0, 1.0), realm[i]))
+
     return {"draws": draws,
             "sample": scores(lambda x, i: x),
             "conditional_mean": scores(lambda x, i: redrawn[i].mean(axis=0)),
@@ -186,8 +194,8 @@ def oracle_references(predictions: list, dataset, split: str = "test", draws: in
             "median_with_sampled_blinks_and_half_gaze": scores(median_with(0.5)),
             "median_with_sampled_blinks_and_gaze": scores(median_with(1.0)),
             "realm_with_sampled_blinks": scores(lambda x, i: np.where(blink, x, realm[i])),
-            "realm_with_sampled_blinks_and_half_gaze": scores(lambda x, i: np.where(
-                blink, x, np.where(gaze, np.clip(realm[i] + 0.5 * (x - medians[i]), 0.0, 1.0), realm[i])))}
+            "realm_with_sampled_blinks_and_gaze_excursions": {
+                str(share): scores(realm_with(share)) for share in REALM_GAZE_SHARES}}
 
 
 def reaction_response(predictions: list, dataset, split: str = "test") -> dict:

@@ -125,14 +125,17 @@ def test_default_checkpoint_oracle_references(default_checkpoint_on_small_benchm
     script, dataset, predictions = default_checkpoint_on_small_benchmark
     ref = script.oracle_references(predictions, dataset, "test", draws=6)
     truth_var = metrics.temporal_variance([c.listener_motion.expression for c in dataset.clips("test")])
+    sweep = ref.pop("realm_with_sampled_blinks_and_gaze_excursions")
     l1 = {k: v["l1_exp"] for k, v in ref.items() if k != "draws"}
     var = {k: v["var_exp"] for k, v in ref.items() if k != "draws"}
+    assert list(sweep) == [str(s) for s in script.REALM_GAZE_SHARES]
+    sweep_var = [var["realm_with_sampled_blinks"]] + [v["var_exp"] for v in sweep.values()]
+    assert sweep_var == sorted(sweep_var)  # larger gaze excursions, more variance
     assert 0.5 * truth_var < var["sample"] < 2.0 * truth_var and var["conditional_mean"] < var["sample"]
     assert l1["conditional_median"] < l1["median_with_sampled_blinks"] < l1["median_with_sampled_blinks_and_half_gaze"]
     assert l1["median_with_sampled_blinks_and_half_gaze"] < l1["median_with_sampled_blinks_and_gaze"] < l1["sample"]
     assert var["conditional_median"] < var["median_with_sampled_blinks"] < var["median_with_sampled_blinks_and_gaze"]
-    assert var["realm_with_sampled_blinks"] < var["realm_with_sampled_blinks_and_half_gaze"]
-    assert all(math.isfinite(v) for v in list(l1.values()) + list(var.values()))
+    assert all(math.isfinite(v) for v in list(l1.values()) + list(var.values()) + [v["l1_exp"] for v in sweep.values()])
 
 
 def test_default_checkpoint_channel_groups_add_up(default_checkpoint_on_small_benchmark):
