@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 import shutil
 import tempfile
 import zipfile
@@ -106,13 +107,24 @@ def load_npz(path: str | os.PathLike) -> dict:
         raise InputError(f"{path}: not a readable .npz file ({err})") from None
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading 6e3 and 1e-6 as numbers too (YAML 1.2; YAML 1.1 wants 6.0e+3)."""
+
+
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float",
+                              re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+                              list("-+0123456789."))
+
+
 def load_yaml(path: str | os.PathLike, what: str):
     """The parsed content of a YAML file; a missing or unreadable file is an InputError naming it and `what`
     it should be (e.g. "spec file")."""
     path = Path(path)
     try:
-        return yaml.safe_load(path.read_text())
+        return yaml.load(path.read_text(encoding="utf-8"), Loader=_Loader)
     except FileNotFoundError:
         raise InputError(f"{path}: {what} not found") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: cannot read {what} (not UTF-8 text)") from None
     except (OSError, yaml.YAMLError) as err:
         raise InputError(f"{path}: cannot read {what} ({str(err).splitlines()[0]})") from None

@@ -61,6 +61,15 @@ def test_missing_field_and_file(tmp_path, raw):
         load_spec(tmp_path / "nope.yaml")
 
 
+def test_exponents_without_a_dot_are_numbers_and_binary_files_are_refused(tmp_path):
+    path = tmp_path / "spec.yaml"
+    path.write_text(constants.CHANNEL_SPEC.read_text().replace("j_max: 6360,", "j_max: 6e3,", 1))
+    assert load_spec(path)["jaw_pitch"].j_max == 6000.0  # YAML 1.2's float; PyYAML's 1.1 rules read a string
+    path.write_bytes(b"\x00\xff\xfe")
+    with pytest.raises(InputError, match=r"spec.yaml: cannot read spec file \(not UTF-8 text\)"):
+        load_spec(path)
+
+
 @pytest.mark.parametrize("timing, message", [
     ({"fps": 30, "servo_hz": 250, "physics_hz": 500}, "servo_hz: 250 Hz is not a whole multiple"),
     ({"fps": 30, "servo_hz": 300, "physics_hz": 450}, "physics_hz: 450 Hz is not a whole multiple"),
