@@ -200,7 +200,14 @@ def _load_synthetic_clip(ds: ListenerDataset, split: str, entry: dict) -> Clip:
     if speaker.frames != listener.frames:
         raise InputError(f"{folder / 'speaker.npz'}: {speaker.frames} frames but listener.npz has {listener.frames}")
     truth_path = folder / "truth.json"
-    truth = json.loads(truth_path.read_text()) if truth_path.is_file() else None
+    truth = None
+    if truth_path.is_file():
+        try:
+            truth = json.loads(truth_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+            raise InputError(f"{truth_path}: not a readable JSON file ({str(err).splitlines()[0][:80]})") from None
+        if not isinstance(truth, dict):
+            raise InputError(f"{truth_path}: expected a JSON object of events")
     ids = truth or {}
     feats = _speaker_features(folder / "speaker.wav", listener.frames, ds.fps, ds._options)
     return Clip(entry["clip_id"], split, feats, speaker, listener, str(ids.get("listener_id", "unknown")),

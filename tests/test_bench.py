@@ -40,5 +40,9 @@ def test_bench_measures_everything_and_updates_its_block(tmp_path, capsys):
 
 def test_bench_refuses_bad_options(tmp_path, capsys):
     assert main(["bench", "--seconds", "0.2", "--no-docs"]) == 2
+    assert main(["bench", "--seconds", "1e9", "--no-docs"]) == 2
+    (tmp_path / "binary.md").write_bytes(b"\x00\xff\xfe")
+    assert main(["bench", "--docs", str(tmp_path / "binary.md")]) == 2
+    assert "binary.md: cannot read the benchmarks page" in capsys.readouterr().err
     assert main(["bench", "--docs", str(tmp_path / "missing.md")]) == 2
     assert "benchmarks page not found" in capsys.readouterr().err

@@ -81,6 +81,11 @@ def test_synthetic_missing_file_and_empty_split_are_named(synth_root, tmp_path):
     audio.save_wav(wav, samples[: rate // 2], rate)  # 0.5 s of audio under seconds of motion
     with pytest.raises(InputError, match="speaker.wav: 15 frames of audio but the motion has"):
         open_dataset(broken).clips("test")
+    shutil.copy(synth_root / wav.relative_to(broken), wav)
+    for text, message in (("{", "not a readable JSON file"), ("[1]", "expected a JSON object")):
+        victim.with_name("truth.json").write_text(text)
+        with pytest.raises(InputError, match=f"truth.json: {message}"):
+            open_dataset(broken).clips("test")
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("hello")
     with pytest.raises(InputError, match="RLD_data.csv"):

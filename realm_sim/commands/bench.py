@@ -30,6 +30,7 @@ from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 
 DOCS = constants.ROOT_DIR / "docs" / "BENCHMARKS.md"
+MIN_SECONDS, MAX_SECONDS = 1.0, 3600.0  # speech benchmarked (the default is 30 s)
 SECTION = "## Demo and end-to-end (issue 7)"
 REAL_TIME_GOAL = 50.0  # everything but rendering, x real time
 DEMO_GOAL_S = 60.0  # the demo on 30 s of speech, video included
@@ -178,13 +179,18 @@ def run(args) -> int:
     from realm_sim.audio import audio_features, save_wav
     from realm_sim.spec import load_spec
 
-    if not args.seconds >= 1.0:
-        raise InputError(f"--seconds: at least 1 s of speech, got {args.seconds}")
+    if not MIN_SECONDS <= args.seconds <= MAX_SECONDS:
+        raise InputError(f"--seconds: {MIN_SECONDS:g} to {MAX_SECONDS:g} s of speech, got {args.seconds}")
     if args.batch < 1 or args.repeats < 1:
         raise InputError("--batch and --repeats must be at least 1")
     size = parse_size(args.size)
     if args.update_docs and not args.docs.is_file():
         raise InputError(f"{args.docs}: benchmarks page not found (pass --docs or --no-docs)")
+    if args.update_docs:
+        try:  # read before the minutes of benchmarking, so a bad page fails at once
+            args.docs.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputError(f"{args.docs}: cannot read the benchmarks page ({err.__class__.__name__})") from None
     if args.json is not None:
         check_writable(args.json, True, "JSON file")
     import torch
@@ -370,7 +376,7 @@ def update_docs(path: Path, r: dict, table: str, args) -> None:
         table,
         end,
     ])
-    text = path.read_text()
+    text = path.read_text(encoding="utf-8")
     if SECTION not in text:
         text = text.rstrip("\n") + f"\n\n{SECTION}\n\n" \
             "Measured by `realm-sim bench` (realm_sim/commands/bench.py), which rewrites the block of the machine " \
