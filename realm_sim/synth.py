@@ -41,6 +41,10 @@ HEAD_LIMITS_RAD = ((-0.5, 0.3), (-0.5, 0.5), (-0.3, 0.3))  # robot pitch, yaw, r
 B = {name: i for i, name in enumerate(constants.ARKIT_BLENDSHAPES)}
 
 
+FPS_RANGE = (10.0, 240.0)  # frame rates the generator's timings (2-frame saccades, cue spacing) are meant for
+CLIP_S_RANGE = (4.0, 3600.0)  # clip durations, s
+
+
 @dataclass
 class SynthConfig:
     clips: int = 240
@@ -518,11 +522,12 @@ def summarize(truths: dict[str, list[dict]], config: SynthConfig) -> dict:
 
 def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool = False, progress=None) -> dict:
     """Write the whole benchmark to `out_dir` (atomically) and return dataset.json's content."""
-    if not (np.isfinite(config.fps) and config.fps > 0):
-        raise InputError(f"--fps must be positive, got {config.fps}")
+    if not FPS_RANGE[0] <= config.fps <= FPS_RANGE[1]:
+        raise InputError(f"--fps must be between {FPS_RANGE[0]:g} and {FPS_RANGE[1]:g}, got {config.fps}")
     lo, hi = config.duration_s
-    if not (4.0 <= lo <= hi):
-        raise InputError(f"--duration-s must be MIN MAX with 4 <= MIN <= MAX, got {lo} {hi}")
+    if not (CLIP_S_RANGE[0] <= lo <= hi <= CLIP_S_RANGE[1]):
+        raise InputError(f"--duration-s must be MIN MAX with {CLIP_S_RANGE[0]:g} <= MIN <= MAX <= "
+                         f"{CLIP_S_RANGE[1]:g}, got {lo} {hi}")
     if not 0 <= config.lag_frames <= 2 * config.fps:
         raise InputError(f"--lag-frames must be between 0 and {int(2 * config.fps)}, got {config.lag_frames}")
     speakers, listeners = identities(config.seed)

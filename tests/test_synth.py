@@ -102,6 +102,12 @@ def test_cli_synth_prints_summary_and_refuses_bad_input(tmp_path, capsys):
     assert "not empty" in capsys.readouterr().err
     assert cli.main(["dataset", "synth", "--out", str(tmp_path / "x"), "--clips", "2"]) == 2
     assert "--clips" in capsys.readouterr().err
+    for option, message in ((["--duration-s", "4", "inf"], "--duration-s must be MIN MAX with 4 <= MIN <= MAX <= 3600"),
+                            (["--duration-s", "4", "1e6"], "--duration-s must be"),
+                            (["--fps", "1e9"], "--fps must be between 10 and 240"),
+                            (["--fps", "1e-3"], "--fps must be between")):
+        assert cli.main(["dataset", "synth", "--out", str(tmp_path / "x"), "--clips", "3", *option]) == 2
+        assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
     assert cli.main(["dataset", "info", str(out)]) == 0
     assert '"layout": "synthetic"' in capsys.readouterr().out
