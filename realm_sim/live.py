@@ -283,10 +283,9 @@ class PcmSource:
 
 
 def chunk_samples(chunk_s: float, sample_rate_hz: int) -> int:
-    n = int(round(float(chunk_s) * sample_rate_hz))
-    if not (math.isfinite(chunk_s) and 0 < chunk_s <= 1.0 and n >= 1):
+    if not (math.isfinite(chunk_s) and 0 < chunk_s <= 1.0 and round(chunk_s * sample_rate_hz) >= 1):
         raise InputError(f"chunk length {chunk_s * 1e3:g} ms: must be between one sample and 1000 ms")
-    return n
+    return int(round(float(chunk_s) * sample_rate_hz))
 
 
 # --- the live view (Rerun over gRPC, loopback only) --------------------------------------------------

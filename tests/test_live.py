@@ -233,6 +233,9 @@ def test_raw_stdin_pcm_runs_and_bad_pcm_is_refused(files, tmp_path):
                           spec, clock, live.LiveConfig())
     with pytest.raises(InputError, match="outside"):
         live.PcmSource(_pipe(b""), 100, clock)
+    for chunk_s in (float("nan"), float("inf"), 0.0, 2.0, 1e-6):
+        with pytest.raises(InputError, match="must be between one sample and 1000 ms"):
+            live.chunk_samples(chunk_s, 16000)
 
 
 def test_checkpoints_without_a_streaming_mode_are_refused(files, tmp_path, capsys):
