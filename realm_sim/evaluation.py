@@ -56,6 +56,8 @@ def check_pairs(names: list[str], pred: dict[str, FaceMotion], gt: dict[str, Fac
         p, g = pred[n], gt[n]
         if p.frames != g.frames:
             problems.append(f"{pred_dir / (n + '.npz')}: {p.frames} frames, ground truth {g.frames}")
+        if abs(p.fps - g.fps) > 1e-6:
+            problems.append(f"{pred_dir / (n + '.npz')}: {p.fps:g} fps, ground truth {g.fps:g}")
         for block in metrics.BLOCKS:
             dp, dg = getattr(p, block).shape[1], getattr(g, block).shape[1]
             if dp != dg:

@@ -7,7 +7,7 @@ import pytest
 
 from realm_sim import constants, evaluation
 from realm_sim.cli import main
-from realm_sim.motion import FaceMotion, save_motion_npz
+from realm_sim.motion import FaceMotion, load_motion_npz, save_motion_npz
 
 FPS = 30.0
 
@@ -59,7 +59,8 @@ def test_folder_mode_writes_report_and_prints_table(folders, capsys):
 def test_identical_folders_score_zero(folders, tmp_path):
     report = evaluation.evaluate(evaluation.pair_folders(folders / "gt", folders / "gt"))
     assert report["metrics"]["expression"]["l1"] == 0.0
-    assert abs(report["metrics"]["pose"]["fd"]) < 1e-8
+    assert all(0.0 <= report["metrics"][b][m] < 1e-8 for b in ("expression", "pose")
+               for m in ("fd", "fid_fm", "fid_delta_fm"))  # never the root's -1e-10 rounding
     assert "rpcc" not in report["metrics"]["pose"] and report["gate"] is None
 
 
@@ -83,6 +84,11 @@ def test_dimension_mismatch_and_existing_output_refused(folders, capsys):
     rc = main(["evaluate", "--pred", str(folders / "pred"), "--gt", str(folders / "gt"), "--out",
                str(folders / "r.json")])
     assert rc == 2 and "expression has 10 dimensions, ground truth 52" in capsys.readouterr().err
+    truth = load_motion_npz(folders / "gt" / "clip0.npz")
+    save_motion_npz(folders / "pred" / "clip0.npz", FaceMotion(truth.expression, truth.pose, 24.0))
+    rc = main(["evaluate", "--pred", str(folders / "pred"), "--gt", str(folders / "gt"), "--out",
+               str(folders / "r.json")])
+    assert rc == 2 and "clip0.npz: 24 fps, ground truth 30" in capsys.readouterr().err
     (folders / "keep.json").write_text("{}")
     rc = main(["evaluate", "--pred", str(folders / "gt"), "--gt", str(folders / "gt"), "--out",
                str(folders / "keep.json")])
