@@ -64,7 +64,7 @@ def _sqrtm_real(product: np.ndarray) -> tuple[np.ndarray | None, str]:
 
 
 def frechet_distance(mu_p: np.ndarray, sigma_p: np.ndarray, mu_g: np.ndarray, sigma_g: np.ndarray) -> float:
-    """|μ_P − μ_G|² + tr(Σ_P + Σ_G − 2 (Σ_P Σ_G)^½), with metrics.md's square-root rule.
+    """|μ_P − μ_G|² + tr(Σ_P + Σ_G − 2 (Σ_P Σ_G)^½), with metrics.md's square-root rule, floored at 0.
 
     The square root is kept when finite and its largest imaginary component is below 1e-3 of its
     largest real one (the real part is used). Otherwise 1e-6·I is added to both covariances and the
@@ -82,7 +82,8 @@ def frechet_distance(mu_p: np.ndarray, sigma_p: np.ndarray, mu_g: np.ndarray, si
             raise FrechetError(f"Fréchet distance: the square root of the covariance product {why}, "
                                f"even after adding {REGULARISATION:g}·I to both covariances")
     diff = mu_p - mu_g
-    return float(diff @ diff + np.trace(sigma_p) + np.trace(sigma_g) - 2.0 * np.trace(root))
+    # a distance is >= 0; identical sets give about -1e-10 from the root's rounding
+    return max(0.0, float(diff @ diff + np.trace(sigma_p) + np.trace(sigma_g) - 2.0 * np.trace(root)))
 
 
 def l1(pred: Sequence[np.ndarray], gt: Sequence[np.ndarray]) -> float:
