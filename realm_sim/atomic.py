@@ -63,6 +63,16 @@ def output_folder(path: str | os.PathLike, overwrite: bool = False):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def refuse_input_as_output(out: str | os.PathLike, inputs) -> None:
+    """InputError if the existing file `out` is one of the `inputs` (paths): --overwrite replaces an old
+    output, never the data the command reads."""
+    out = Path(out)
+    if out.is_file():
+        for path in inputs:
+            if Path(path).is_file() and os.path.samefile(out, path):
+                raise InputError(f"{out}: is one of this command's inputs; write the output elsewhere")
+
+
 def make_parent(path: Path) -> None:
     """Create the folders above `path`; one that cannot be made is an InputError naming it."""
     try:

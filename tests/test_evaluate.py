@@ -94,6 +94,11 @@ def test_dimension_mismatch_and_existing_output_refused(folders, capsys):
                str(folders / "keep.json")])
     assert rc == 2 and "exists" in capsys.readouterr().err
     assert (folders / "keep.json").read_text() == "{}"
+    before = (folders / "gt" / "clip1.npz").read_bytes()
+    rc = main(["evaluate", "--pred", str(folders / "gt"), "--gt", str(folders / "gt"), "--out",
+               str(folders / "gt" / "clip1.npz"), "--overwrite"])  # --overwrite never replaces an input
+    assert rc == 2 and "is one of this command's inputs" in capsys.readouterr().err
+    assert (folders / "gt" / "clip1.npz").read_bytes() == before
     assert main(["evaluate", "--pred", str(folders / "gt"), "--out", str(folders / "x.json")]) == 2
 
 

@@ -65,6 +65,10 @@ def test_analysis_recovers_the_better_method(tmp_path):
     out = tmp_path / "results.json"
     assert main(["study", "analyze", str(sheet), "--key", str(key_path), "--json", str(out)]) == 0
     assert json.loads(out.read_text())["mos"]["realm"]["preference"] == pytest.approx(result.mos["realm"]["preference"])
+    key_text = key_path.read_text()
+    for target in (key_path, sheet):  # --overwrite replaces an old result, never the key or a sheet
+        assert main(["study", "analyze", str(sheet), "--key", str(key_path), "--json", str(target), "--overwrite"]) == 2
+    assert key_path.read_text() == key_text
 
 
 def test_raters_who_fail_an_attention_check_are_left_out(tmp_path):

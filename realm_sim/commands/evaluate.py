@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 
 from realm_sim import evaluation
+from realm_sim.atomic import refuse_input_as_output
 from realm_sim.errors import InputError
 
 
@@ -37,6 +38,11 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise InputError(f"{out}: exists (pass --overwrite to replace it)")
+    folders = [Path(d) for d in (args.pred, args.gt, args.speaker) if d]
+    if args.split:
+        folders.append(Path(args.pred) / args.split)
+    inputs = [f for d in folders for f in d.glob("*.npz")]
+    refuse_input_as_output(out, inputs + (list(Path(args.data).rglob("*")) if args.data else []))
     if args.data is not None:
         paired = evaluation.pair_dataset(args.data, args.split, args.pred)
     else:
