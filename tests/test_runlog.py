@@ -202,7 +202,7 @@ def test_command_file_in_another_channel_order_is_reordered(tmp_path):
     assert runlog.load_commands(path, SPEC)[2, 0] == 1.0 + 1e-10
 
 
-def test_an_output_below_a_file_is_an_input_error_naming_the_file(tmp_path):
+def test_outputs_that_cannot_be_written_are_input_errors_naming_them(tmp_path):
     from realm_sim.atomic import atomic_path
     (tmp_path / "notes.txt").write_text("the user's")
     with pytest.raises(InputError, match=r"run: cannot create its folder, .*notes.txt is a file"):
@@ -212,3 +212,7 @@ def test_an_output_below_a_file_is_an_input_error_naming_the_file(tmp_path):
         with atomic_path(tmp_path / "notes.txt" / "x.npz"):
             pass
     assert (tmp_path / "notes.txt").read_text() == "the user's"
+    (tmp_path / "frame.png").mkdir()
+    with pytest.raises(InputError, match=r"frame.png: is a folder; give a file name"):
+        with atomic_path(tmp_path / "frame.png"):
+            pass
