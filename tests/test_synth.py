@@ -108,6 +108,10 @@ def test_cli_synth_prints_summary_and_refuses_bad_input(tmp_path, capsys):
                             (["--fps", "1e-3"], "--fps must be between")):
         assert cli.main(["dataset", "synth", "--out", str(tmp_path / "x"), "--clips", "3", *option]) == 2
         assert message in capsys.readouterr().err
+    with pytest.raises(SystemExit) as usage:  # argparse's errors are one line too
+        cli.main(["dataset", "synth", "--out", str(tmp_path / "x"), "--seed", "-1"])
+    err = capsys.readouterr().err
+    assert usage.value.code == 2 and err.count("\n") == 1 and "argument --seed: must be at least 0" in err
     assert not (tmp_path / "x").exists()
     assert cli.main(["dataset", "info", str(out)]) == 0
     assert '"layout": "synthetic"' in capsys.readouterr().out
@@ -127,3 +131,22 @@ def test_redraw_listener_keeps_the_speaker_and_draws_the_listener_anew(tmp_path)
     assert not np.allclose(draws[0], draws[1]) and not np.allclose(draws[0, :, blink], truth[:, blink])
     close = constants.ARKIT_BLENDSHAPES.index("mouthClose")  # a constant of every listener
     assert np.allclose(draws[:, :, close], truth[:, close])
+
+
+def test_sigterm_mid_run_leaves_nothing_behind(tmp_path):
+    """SIGTERM (kill, timeout) unwinds like Ctrl-C: the temporary folder is removed, exit code 143."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    run = subprocess.Popen([sys.executable, "-m", "realm_sim", "dataset", "synth", "--out", str(tmp_path / "d"),
+                            "--clips", "400", "--duration-s", "20", "30"], cwd=constants.ROOT_DIR,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not any(tmp_path.iterdir()) and time.monotonic() < deadline:  # wait for the temporary folder
+        time.sleep(0.05)
+    time.sleep(0.5)
+    run.send_signal(signal.SIGTERM)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 128 + signal.SIGTERM and err.strip().endswith("terminated")
+    assert list(tmp_path.iterdir()) == []
