@@ -192,7 +192,10 @@ def parse_grid(raw: dict, spec: ChannelSpec, selection: list[str] | None = None,
             raise InputError(f"{source}: no parameters for group '{group}' (add groups.{group} or a 'default')")
         where = f"{source}: groups.{group}" if group in entries else f"{source}: default"
         grids.append(GroupGrid(group, chans, _parse_axes(entry, where)))
-    return Grid(groups=tuple(grids), source=source, raw=raw)
+    grid = Grid(groups=tuple(grids), source=source, raw=raw)
+    if len(settings_for(grid)) == 1:
+        raise InputError(f"{source}: the grid sweeps nothing (every point is the current spec: scale 1 only)")
+    return grid
 
 
 def _parse_axes(entry, where: str) -> dict[str, tuple[str, tuple[float, ...]]]:
