@@ -85,7 +85,7 @@ def test_channel_selection_and_absolute_values(spec):
     ({"groups": {"head": {"kp": [1, 2]}}}, "expected {scale: [...]} or {values: [...]}"),
     ({"channel_groups": {"lids": ["eyelid_upper_left", "eyelid_middle"]}}, "unknown channel 'eyelid_middle'"),
     ({}, "sweeps nothing"),
-    ({"groups": {"head": {"kp": {"scale": [1]}}}}, "sweeps nothing .every point is the current spec"),
+    ({"groups": {"head": {"kp": {"scale": [1]}}}}, "every point is the current spec"),
 ])
 def test_bad_grids_are_refused(spec, raw, message):
     with pytest.raises(InputError, match=message.replace("[", r"\[").replace("]", r"\]").replace("{", r"\{")
