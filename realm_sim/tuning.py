@@ -827,7 +827,10 @@ def prepare(motion_paths, spec_path=None, rules=None, grid_path=None, channels=N
         motion = read_face_motion(path)
         if not motion.is_robot_preset:
             raise InputError(f"{path}: only the robot preset (52 ARKit blendshapes + head) drives the twin")
-        ground(motion, spec, rules=rules)  # rules and motion checked once, before the sweep
+        try:  # rules and motion checked once, before the sweep
+            ground(motion, spec, rules=rules)
+        except InputError as err:
+            raise InputError(f"{path}: {err}") from None
         motions.append(motion)
         names.append(str(path))
     twin = Twin(spec)

@@ -153,6 +153,10 @@ def test_face_motion_goes_through_grounding(tmp_path, capsys):
     with np.load(out / "commands.npz") as data:  # the run folder's stream replays through play
         assert data["commands"].shape == (600, len(SPEC))
     assert main(["play", str(out / "commands.npz"), "--out", str(tmp_path / "replay")]) == 0
+    capsys.readouterr()
+    odd = _motion_npz(tmp_path / "at24.npz", frames=48, fps=24.0)  # 300 Hz servos cannot follow 24 fps frames
+    assert main(["play", str(odd), "--out", str(tmp_path / "odd")]) == 2
+    assert "at24.npz: " in capsys.readouterr().err and not (tmp_path / "odd").exists()
 
 
 def test_live_link_csv_at_60_fps(tmp_path):

@@ -85,7 +85,10 @@ def run(args: argparse.Namespace) -> int:
 
                 motion = read_face_motion(args.file, llf_head_unit=args.llf_head_unit)
                 rules = retarget.load_rules(args.rules, channels=spec.names) if args.rules else None
-                grounded = grounding.ground(motion, spec, rules)
+                try:
+                    grounded = grounding.ground(motion, spec, rules)
+                except InputError as err:  # a motion the spec cannot drive (frame rate, preset): name it
+                    raise InputError(f"{args.file}: {err}") from None
                 target, command, saturated, fps = (grounded.target, grounded.command, grounded.saturated,
                                                    grounded.fps)
             with _Outputs(folder, twin, args, fps) if render else _NoOutputs() as outputs:
