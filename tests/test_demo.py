@@ -120,7 +120,8 @@ def test_bad_input_fails_at_once_with_one_line(speech, tmp_path, capsys):
         (["--audio", str(speech), "--checkpoint", str(_bad_checkpoint(tmp_path))], "preset vico"),
         (["--audio", str(speech), "--checkpoint", str(not_wav)], "not a readable checkpoint"),
         (["--audio", str(speech), "--size", "161x120"], "even"),
-        (["--audio", str(speech), "--camera", "ceiling"], "camera 'ceiling' is not in the scene"),
+        (["--audio", str(speech), "--camera", "ceiling"], "--camera ceiling: no such camera in the scene"),
+        (["--audio", str(speech), "--camera", "ceiling", "--no-video"], "--camera ceiling: no such camera"),
     ]
     for extra, message in cases:
         out = tmp_path / "out"

@@ -157,6 +157,8 @@ def test_face_motion_goes_through_grounding(tmp_path, capsys):
     odd = _motion_npz(tmp_path / "at24.npz", frames=48, fps=24.0)  # 300 Hz servos cannot follow 24 fps frames
     assert main(["play", str(odd), "--out", str(tmp_path / "odd")]) == 2
     assert "at24.npz: " in capsys.readouterr().err and not (tmp_path / "odd").exists()
+    assert main(["play", str(source), "--out", str(tmp_path / "odd"), "--camera", "bogus"]) == 2  # no --video
+    assert "--camera bogus: no such camera" in capsys.readouterr().err
 
 
 def test_live_link_csv_at_60_fps(tmp_path):

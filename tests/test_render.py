@@ -114,6 +114,7 @@ def test_snapshot_writes_png(tmp_path):
     (["--set", "eyebrow_left=0.5"], "unknown channel 'eyebrow_left'"),
     (["--set", "head_yaw=0.9"], "head_yaw: 0.9 is outside"),
     (["--set", "head_yaw"], "expected CHANNEL=VALUE"),
+    (["--set", "head_yaw=0.1", "--set", "head_yaw=0.2"], "channel head_yaw is already set to 0.1"),
     (["--size", "big"], "expected WxH"),
 ])
 def test_snapshot_rejects_bad_input(tmp_path, capsys, args, message):

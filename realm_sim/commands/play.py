@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     twin = Twin(spec)
     render = args.video or args.rerun
-    if render and args.camera not in (twin.model.camera(i).name for i in range(twin.model.ncam)):
+    if args.camera not in (twin.model.camera(i).name for i in range(twin.model.ncam)):
         cameras = ", ".join(twin.model.camera(i).name for i in range(twin.model.ncam))
         raise InputError(f"--camera {args.camera}: no such camera in the scene (cameras: {cameras})")
     try:

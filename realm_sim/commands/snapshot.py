@@ -50,6 +50,8 @@ def parse_values(items: list[str], spec) -> dict[str, float]:
             value = float(text)
         except ValueError:
             raise InputError(f"--set {item!r}: channel {name}: value {text!r} is not a number") from None
+        if name in values:
+            raise InputError(f"--set {item!r}: channel {name} is already set to {values[name]:g}")
         channel = spec[name]
         if not math.isfinite(value) or not channel.q_min <= value <= channel.q_max:
             raise InputError(f"--set {item!r}: channel {name}: {value} is outside "
