@@ -78,6 +78,11 @@ def write_sheet(path: str | os.PathLike, key_clips: dict) -> None:
                     writer.writerow(["", clip, panel] + [""] * len(CRITERIA))
 
 
+def attention_clips(key: dict) -> tuple[str, ...]:
+    """The key's attention-check clips."""
+    return tuple(c for c, entry in key["clips"].items() if entry.get("attention") is not None)
+
+
 def attention_notice(score: int) -> str:
     """The caption an attention-check video shows from its middle on."""
     return f"Attention check: rate every panel of this clip {score} on every criterion"
@@ -126,6 +131,10 @@ def load_key(path: str | os.PathLike) -> dict:
         panels = entry.get("panels") if isinstance(entry, dict) else None
         if not isinstance(panels, dict) or not panels:
             raise InputError(f"{path}: clip '{clip}' has no panels")
+        check = entry.get("attention")
+        if check is not None and (isinstance(check, bool) or check not in range(SCORE_MIN, SCORE_MAX + 1)):
+            raise InputError(f"{path}: clip '{clip}': 'attention' must be the score {SCORE_MIN}-{SCORE_MAX} "
+                             f"its video asks for, got {check!r}")
     return key
 
 
@@ -325,7 +334,7 @@ class StudyResult:
     std: dict[str, dict[str, float]]
     count: dict[str, int]  # method -> rated panels
     comparisons: tuple[Comparison, ...]
-    excluded_raters: tuple[str, ...] = ()  # failed an attention check
+    excluded_raters: tuple[str, ...] = ()  # failed or skipped an attention check
 
     def as_dict(self) -> dict:
         return {"methods": list(self.methods), "raters": self.raters, "ratings": self.ratings,
@@ -334,17 +343,19 @@ class StudyResult:
                 "comparisons": [c.__dict__ for c in self.comparisons]}
 
 
-def analyze(ratings: list[Rating]) -> StudyResult:
+def analyze(ratings: list[Rating], attention_clips: tuple[str, ...] = ()) -> StudyResult:
     """Mean opinion scores per method and criterion; the best method per criterion tested against each other.
 
-    Raters who gave any score other than the one asked for on an attention-check clip are left out;
-    attention-check ratings themselves never count.
+    Raters who gave any score other than the one asked for on an attention-check clip, or who left one of
+    the `attention_clips` (the key's checks) unrated, are left out; attention-check ratings never count.
     """
+    rated = {(r.rater, r.clip) for r in ratings}
     excluded = tuple(sorted({r.rater for r in ratings if r.attention is not None
-                             and any(v != r.attention for v in r.scores.values())}))
+                             and any(v != r.attention for v in r.scores.values())}
+                            | {r.rater for r in ratings if any((r.rater, c) not in rated for c in attention_clips)}))
     ratings = [r for r in ratings if r.attention is None and r.rater not in excluded]
     if not ratings:
-        raise InputError(f"no ratings left to analyse ({len(excluded)} rater(s) failed an attention check: "
+        raise InputError(f"no ratings left to analyse ({len(excluded)} rater(s) failed or skipped an attention check: "
                          f"{', '.join(excluded)})")
     methods = tuple(sorted({r.method for r in ratings}))
     by_method = {m: [r for r in ratings if r.method == m] for m in methods}
@@ -381,7 +392,7 @@ def format_report(result: StudyResult) -> str:
     lines = [f"{result.ratings} rated panels from {result.raters} rater(s); scores {SCORE_MIN}-{SCORE_MAX}, "
              "higher is better; * marks the best mean per criterion"]
     if result.excluded_raters:
-        lines.append(f"left out, failed an attention check: {', '.join(result.excluded_raters)}")
+        lines.append(f"left out, failed or skipped an attention check: {', '.join(result.excluded_raters)}")
     lines += ["",
              "method".ljust(width) + "".join(c[:15].rjust(17) for c in CRITERIA) + "n".rjust(6)]
     best = {c: max(result.methods, key=lambda m: (result.mos[m][c], m)) for c in CRITERIA}

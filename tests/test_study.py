@@ -82,7 +82,14 @@ def test_raters_who_fail_an_attention_check_are_left_out(tmp_path):
     result = study.analyze(study.read_ratings([sheet], key))
     assert result.excluded_raters == ("rater03",) and result.raters == 5
     assert result.ratings == 5 * 3 * 2  # attention-check ratings never count
-    assert "failed an attention check: rater03" in study.format_report(result)
+    assert "failed or skipped an attention check: rater03" in study.format_report(result)
+    _write_sheet(sheet, [r for r in rows if not (r[1] == "clip04" and r[0] == "rater05")])  # a check not taken
+    result = study.analyze(study.read_ratings([sheet], key), study.attention_clips(key))
+    assert study.attention_clips(key) == ("clip04",) and result.excluded_raters == ("rater03", "rater05")
+    key["clips"]["clip04"]["attention"] = "x"
+    (tmp_path / "key.json").write_text(json.dumps(key))
+    with pytest.raises(InputError, match="clip 'clip04': 'attention' must be the score 1-5"):
+        study.load_key(tmp_path / "key.json")
 
 
 def test_equal_methods_are_not_significant(tmp_path):

@@ -66,7 +66,7 @@ def _analyze(args) -> int:
     if args.json is not None:
         refuse_input_as_output(args.json, [*args.ratings, args.key])
     key = study.load_key(args.key)
-    result = study.analyze(study.read_ratings(args.ratings, key))
+    result = study.analyze(study.read_ratings(args.ratings, key), study.attention_clips(key))
     print(study.format_report(result))
     if args.json is not None:
         with atomic_path(args.json) as tmp:
