@@ -111,14 +111,13 @@ class RealmPolicy(Policy):
             if len(bad):
                 raise InputError(f"history: frame {len(x) - len(frames) + bad[0][0]}, column {bad[0][1]} is not finite")
             if self.preset == "robot":  # the contract's ranges: ARKit weights in [0, 1], head angles in rad
-                lo = np.r_[np.zeros(cfg.expression_dim), np.full(cfg.pose_dim, -np.pi)] - 1e-6
-                hi = np.r_[np.ones(cfg.expression_dim), np.full(cfg.pose_dim, np.pi)] + 1e-6
-                bad = np.argwhere((frames < lo) | (frames > hi))
+                lo = np.r_[np.zeros(cfg.expression_dim), np.full(cfg.pose_dim, -np.pi)]
+                hi = np.r_[np.ones(cfg.expression_dim), np.full(cfg.pose_dim, np.pi)]
+                bad = np.argwhere((frames < lo - 1e-6) | (frames > hi + 1e-6))  # float32 rounding at the bounds
                 if len(bad):
                     t, j = bad[0]
                     raise InputError(f"history: frame {len(x) - len(frames) + t}, column {j} = {frames[t, j]:.6g} "
-                                     f"is outside [{lo[j] + 1e-6:.6g}, {hi[j] - 1e-6:.6g}] (blendshapes 0..1, "
-                                     f"head -pi..pi rad)")
+                                     f"is outside [{lo[j]:.6g}, {hi[j]:.6g}] (blendshapes 0..1, head -pi..pi rad)")
         if history is not None and abs(history.fps - self.fps) > 1e-6:
             raise InputError(f"history: {history.fps} fps but the checkpoint runs at {self.fps} fps")
         frames = np.concatenate([np.repeat(frames[:1], cfg.window - len(frames), axis=0), frames])

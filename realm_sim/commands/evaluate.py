@@ -11,6 +11,7 @@ holds raw values (tables show L1, FID_Δfm and pose FD ×100).
 from __future__ import annotations
 
 import argparse
+import itertools
 from pathlib import Path
 
 from realm_sim import evaluation
@@ -41,8 +42,8 @@ def run(args: argparse.Namespace) -> int:
     folders = [Path(d) for d in (args.pred, args.gt, args.speaker) if d]
     if args.split:
         folders.append(Path(args.pred) / args.split)
-    inputs = [f for d in folders for f in d.glob("*.npz")]
-    refuse_input_as_output(out, inputs + (list(Path(args.data).rglob("*")) if args.data else []))
+    data_files = Path(args.data).rglob("*") if args.data else ()
+    refuse_input_as_output(out, itertools.chain((f for d in folders for f in d.glob("*.npz")), data_files))
     if args.data is not None:
         paired = evaluation.pair_dataset(args.data, args.split, args.pred)
     else:
