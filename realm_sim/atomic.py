@@ -42,13 +42,15 @@ def atomic_path(path: str | os.PathLike):
 
 
 @contextlib.contextmanager
-def output_folder(path: str | os.PathLike, overwrite: bool = False):
+def output_folder(path: str | os.PathLike, overwrite: bool = False, inputs=()):
     """Yield a temporary folder that becomes `path` when the block succeeds.
 
     An existing non-empty `path` is refused unless `overwrite` is set, so nothing the user
-    has is replaced without being asked; on failure the temporary folder is removed.
+    has is replaced without being asked, and so is a `path` that is or holds one of the command's
+    `inputs` (paths; None skipped) even with it; on failure the temporary folder is removed.
     """
     path = Path(path)
+    refuse_inputs_in_output(path, inputs)
     if path.exists() and (not path.is_dir() or any(path.iterdir())) and not overwrite:
         raise InputError(f"{path}: output exists and is not empty (pass --overwrite to replace it)")
     make_parent(path)
@@ -82,6 +84,17 @@ def refuse_input_as_output(out: str | os.PathLike, inputs) -> None:
         for path in inputs:
             if Path(path).is_file() and os.path.samefile(out, path):
                 raise InputError(f"{out}: is one of this command's inputs; write the output elsewhere")
+
+
+def refuse_inputs_in_output(out: str | os.PathLike, inputs) -> None:
+    """InputError if the existing output folder `out` is, or holds, one of the `inputs` (paths; None skipped),
+    which replacing it would delete."""
+    out = Path(out)
+    if out.exists():
+        for given in inputs:
+            if given is not None and (Path(given).resolve() == out.resolve()
+                                      or out.resolve() in Path(given).resolve().parents):
+                raise InputError(f"{out}: is or holds this command's input {given}; write the output elsewhere")
 
 
 def make_parent(path: Path) -> None:

@@ -79,8 +79,8 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
-class _Terminated(Exception):
-    """Raised in the main thread by SIGTERM."""
+class _Terminated(BaseException):
+    """Raised in the main thread by SIGTERM; like KeyboardInterrupt, no `except Exception` catches it."""
 
 
 def _terminated(signum, frame):

@@ -178,7 +178,8 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             raise InputError(f"checkpoint runs at {policy.fps} fps but {spec.path or 'the spec'} has fps {fps}")
 
     # Resources close (and a partial video is discarded) before the folder is renamed or removed.
-    with output_folder(out, overwrite=overwrite) as tmp, ExitStack() as resources:
+    inputs = (audio_path, spec_path, rules_path, checkpoint)
+    with output_folder(out, overwrite=overwrite, inputs=inputs) as tmp, ExitStack() as resources:
         # One BLAS thread: the small FFTs and matrix products here lose time to thread hand-offs.
         resources.enter_context(threadpool_limits(1))
         renderer = resources.enter_context(FaceRenderer(twin, camera, *size)) if video else None

@@ -13,6 +13,7 @@ given score on every panel; a rater who gives any other score there is left out 
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import os
 import string
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from realm_sim.atomic import atomic_path, output_folder
+from realm_sim.atomic import atomic_path, output_folder, refuse_input_as_output
 from realm_sim.errors import InputError
 
 CRITERIA = ("naturalness", "synchrony", "appropriateness", "preference")
@@ -183,6 +184,10 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
         raise InputError(f"--attention-checks: must be 0 or more, got {attention_checks}")
     check_writable(out, overwrite, "rater folder")
     check_writable(key_path, overwrite, "answer key")
+    if key_path.is_dir():
+        raise InputError(f"{key_path}: the answer key is a file; this is a folder")
+    refuse_input_as_output(key_path, itertools.chain(Path(data).rglob("*"),
+                                                     *(Path(folder).rglob("*") for folder in methods.values())))
     spec = load_spec(spec_path) if spec_path is not None else load_spec()
     rules = load_rules(rules_path, channels=spec.names) if rules_path is not None else None
     dataset = open_dataset(data)
@@ -225,7 +230,7 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
         if i in checks:
             entry["attention"] = int(rng.choice([1, 2, 4, 5]))  # not 3, the easy middle answer
         key_clips[sid] = entry
-    with output_folder(out, overwrite=overwrite) as tmp:
+    with output_folder(out, overwrite=overwrite, inputs=(data, *methods.values(), spec_path, rules_path)) as tmp:
         (tmp / VIDEOS_DIR).mkdir()
         for sid, entry in key_clips.items():
             clip = by_id[entry["source"]]
@@ -235,10 +240,11 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
                           notice=attention_notice(entry["attention"]) if "attention" in entry else None)
         write_sheet(tmp / SHEET_FILE, key_clips)
         write_instructions(tmp / INSTRUCTIONS_FILE, key_clips)
-    write_key(key_path, {"format": KEY_FORMAT, "data": str(data), "split": split, "seed": seed,
-                         "methods": {name: str(folder) for name, folder in methods.items()}
-                         | ({TRUTH: f"{data} (listener.npz)"} if truth else {}),
-                         "clips": key_clips})
+        # the key last but inside: if it cannot be written, the rater folder is discarded with it
+        write_key(key_path, {"format": KEY_FORMAT, "data": str(data), "split": split, "seed": seed,
+                             "methods": {name: str(folder) for name, folder in methods.items()}
+                             | ({TRUTH: f"{data} (listener.npz)"} if truth else {}),
+                             "clips": key_clips})
     return MadeStudy(out=out, key_path=key_path, clips=key_clips)
 
 

@@ -846,7 +846,7 @@ def tune(motion_paths, out, *, spec_path=None, rules=None, grid_path=None, chann
         raise InputError(f"--workers: must be at least 1, got {workers}")
     context, grid = prepare(motion_paths, spec_path, rules, grid_path, channels)
     settings = settings_for(grid)
-    with output_folder(out, overwrite=overwrite) as folder:
+    with output_folder(out, overwrite=overwrite, inputs=(*motion_paths, spec_path, rules, grid_path)) as folder:
         start = time.perf_counter()
         records = run_sweep(settings, context, workers=workers, evaluate=evaluate, progress=progress)
         sweep_s = time.perf_counter() - start

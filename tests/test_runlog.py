@@ -216,3 +216,17 @@ def test_outputs_that_cannot_be_written_are_input_errors_naming_them(tmp_path):
     with pytest.raises(InputError, match=r"frame.png: is a folder; give a file name"):
         with atomic_path(tmp_path / "frame.png"):
             pass
+
+
+def test_overwrite_never_replaces_a_folder_that_holds_an_input(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "motion.npz").write_bytes(b"the user's")
+    for given in (run / "motion.npz", run):
+        with pytest.raises(InputError, match="is or holds this command's input"):
+            with output_folder(run, overwrite=True, inputs=(None, given)):
+                pass
+    assert (run / "motion.npz").read_bytes() == b"the user's"
+    with output_folder(run, overwrite=True, inputs=(tmp_path / "elsewhere.npz",)) as folder:
+        (folder / "summary.json").write_text("{}")
+    assert sorted(p.name for p in run.iterdir()) == ["summary.json"]

@@ -100,7 +100,7 @@ def run(args) -> int:
     _check(policy, dataset.preset, first.listener_motion.expression.shape[1], first.listener_motion.pose.shape[1],
            first.speaker_features.shape[1])
     target = Path(args.out) / split
-    with output_folder(target, overwrite=args.overwrite) as tmp:
+    with output_folder(target, overwrite=args.overwrite, inputs=(args.data, args.checkpoint)) as tmp:
         for i, clip in enumerate(clips):
             seed_frame = clip.listener_motion
             history = type(seed_frame)(seed_frame.expression[:1], seed_frame.pose[:1], seed_frame.fps,

@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--camera {args.camera}: no such camera in the scene (cameras: {cameras})")
     try:
         # Entered first: an existing output is refused before any work, and any failure leaves nothing.
-        with output_folder(args.out, overwrite=args.overwrite) as folder:
+        with output_folder(args.out, overwrite=args.overwrite, inputs=(args.file, args.spec, args.rules)) as folder:
             motion = None
             if is_command_file(args.file):
                 command = runlog.load_commands(args.file, spec)
