@@ -26,6 +26,7 @@ MEL_FMAX_HZ = 8000.0  # capped at the Nyquist frequency of the file
 LOG_FLOOR = 1e-10
 WAV2VEC_RATE_HZ = 16000
 MIN_SAMPLE_RATE_HZ = 8000  # telephone speech; below it the log-mel bands above 4 kHz would be empty
+MAX_SAMPLE_RATE_HZ = 192000  # studio audio; the features' FFT windows grow with the rate
 _CHUNK_FRAMES = 2048  # frames per FFT batch (bounds memory on long clips)
 
 
@@ -42,8 +43,9 @@ def load_wav(path: str | os.PathLike) -> tuple[np.ndarray, int]:
             rate, data = scipy.io.wavfile.read(path, mmap=False)
         except Exception as err:  # ValueError, struct.error, WavFileWarning: all mean "bad file"
             raise InputError(f"{path}: not a readable WAV file ({err})") from None
-    if rate < MIN_SAMPLE_RATE_HZ:
-        raise InputError(f"{path}: sample rate is {rate} Hz (speech audio needs at least {MIN_SAMPLE_RATE_HZ} Hz)")
+    if not MIN_SAMPLE_RATE_HZ <= rate <= MAX_SAMPLE_RATE_HZ:
+        raise InputError(f"{path}: sample rate is {rate} Hz (speech audio is read at {MIN_SAMPLE_RATE_HZ} to "
+                         f"{MAX_SAMPLE_RATE_HZ} Hz)")
     if data.size == 0:
         raise InputError(f"{path}: WAV file has no samples")
     if data.dtype == np.uint8:
@@ -78,8 +80,8 @@ def frames_for_samples(n_samples: int, sample_rate_hz: float, fps: float) -> int
 
 
 def _check_rates(sample_rate_hz: float, fps: float) -> None:
-    if not (np.isfinite(sample_rate_hz) and sample_rate_hz >= MIN_SAMPLE_RATE_HZ):
-        raise InputError(f"sample rate must be at least {MIN_SAMPLE_RATE_HZ} Hz, got {sample_rate_hz}")
+    if not (np.isfinite(sample_rate_hz) and MIN_SAMPLE_RATE_HZ <= sample_rate_hz <= MAX_SAMPLE_RATE_HZ):
+        raise InputError(f"sample rate must be {MIN_SAMPLE_RATE_HZ} to {MAX_SAMPLE_RATE_HZ} Hz, got {sample_rate_hz}")
     if not (np.isfinite(fps) and fps > 0):
         raise InputError(f"fps must be positive, got {fps}")
 

@@ -48,7 +48,7 @@ import numpy as np
 
 from realm_sim import calibration, retarget, runlog
 from realm_sim.atomic import atomic_path
-from realm_sim.audio import MIN_SAMPLE_RATE_HZ
+from realm_sim.audio import MAX_SAMPLE_RATE_HZ, MIN_SAMPLE_RATE_HZ
 from realm_sim.errors import InputError
 from realm_sim.limiter import Limiter
 from realm_sim.motion import FaceMotion
@@ -59,9 +59,10 @@ from realm_sim.spec import ChannelSpec
 LATENCY_FILE = "latency.json"
 CHUNK_S = 0.02  # default audio chunk
 MARGIN_S = 0.06  # default playout margin beyond the model's built-in delay
+MAX_MARGIN_S = 10.0  # a larger margin is a recording, not a live run
 STALL_TIMEOUT_S = 2.0  # no audio for this long ends the run
 KEY_CHANNELS = ("jaw_pitch", "eyelid_upper_left", "head_pitch", "head_yaw", "lip_corner_raise_left")
-PCM_RATES_HZ = (MIN_SAMPLE_RATE_HZ, 192000)  # accepted --stdin-pcm rates
+PCM_RATES_HZ = (MIN_SAMPLE_RATE_HZ, MAX_SAMPLE_RATE_HZ)  # accepted --stdin-pcm rates
 
 
 # --- clocks ------------------------------------------------------------------------------------------
@@ -364,8 +365,8 @@ class LiveConfig:
     seed: int = 0
 
     def check(self) -> None:
-        if not (math.isfinite(self.margin_s) and self.margin_s >= 0):
-            raise InputError(f"margin: must be >= 0 s, got {self.margin_s}")
+        if not (math.isfinite(self.margin_s) and 0 <= self.margin_s <= MAX_MARGIN_S):
+            raise InputError(f"margin: must be 0 to {MAX_MARGIN_S:g} s, got {self.margin_s}")
         if not (math.isfinite(self.stall_timeout_s) and self.stall_timeout_s > self.chunk_s):
             raise InputError(f"stall timeout: must be longer than one chunk ({self.chunk_s:g} s), "
                              f"got {self.stall_timeout_s}")

@@ -43,6 +43,7 @@ B = {name: i for i, name in enumerate(constants.ARKIT_BLENDSHAPES)}
 
 FPS_RANGE = (10.0, 240.0)  # frame rates the generator's timings (2-frame saccades, cue spacing) are meant for
 CLIP_S_RANGE = (4.0, 3600.0)  # clip durations, s
+MAX_CLIPS = 100_000  # about 1,250 hours at the default durations
 
 
 @dataclass
@@ -429,8 +430,8 @@ def speaker_motion(rng: np.random.Generator, spk: Speaker, timeline: dict, env_f
 def plan_splits(config: SynthConfig) -> list[tuple[str, str, int]]:
     """(clip_id, split, listener index) per clip: test and ood about 15% each, the rest train."""
     n = config.clips
-    if n < 3:
-        raise InputError(f"--clips must be at least 3 (one per split: train, test, ood), got {n}")
+    if not 3 <= n <= MAX_CLIPS:
+        raise InputError(f"--clips must be 3 (one per split: train, test, ood) to {MAX_CLIPS}, got {n}")
     n_test = max(1, int(round(SPLIT_FRACTIONS["test"] * n)))
     n_ood = max(1, int(round(SPLIT_FRACTIONS["ood"] * n)))
     n_train = n - n_test - n_ood

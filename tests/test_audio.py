@@ -69,6 +69,7 @@ def test_bad_wavs_name_the_file(tmp_path):
         "rate0.wav": _wav_header(0, 200) + bytes(200),
         "rate1.wav": _wav_header(1, 200) + bytes(200),
         "rate4k.wav": _wav_header(4000, 200) + bytes(200),
+        "rate1G.wav": _wav_header(10**9, 200) + bytes(200),
         "nosamples.wav": _wav_header(16000, 0),
     }
     for name, data in cases.items():
@@ -77,8 +78,8 @@ def test_bad_wavs_name_the_file(tmp_path):
             audio.load_wav(tmp_path / name)
     with pytest.raises(InputError, match="missing.wav"):
         audio.load_wav(tmp_path / "missing.wav")
-    for rate in (0, 1, 4000):
-        with pytest.raises(InputError, match="sample rate must be at least 8000 Hz"):
+    for rate in (0, 1, 4000, 10**9):
+        with pytest.raises(InputError, match="sample rate must be 8000 to 192000 Hz"):
             audio.audio_features(np.zeros(100, np.float32), rate, 30.0)
 
 

@@ -233,6 +233,9 @@ def test_raw_stdin_pcm_runs_and_bad_pcm_is_refused(files, tmp_path):
                           spec, clock, live.LiveConfig())
     with pytest.raises(InputError, match="outside"):
         live.PcmSource(_pipe(b""), 100, clock)
+    for margin_s in (-1.0, 1e9, float("nan")):
+        with pytest.raises(InputError, match="margin: must be 0 to 10 s"):
+            live.LiveConfig(margin_s=margin_s).check()
     for chunk_s in (float("nan"), float("inf"), 0.0, 2.0, 1e-6):
         with pytest.raises(InputError, match="must be between one sample and 1000 ms"):
             live.chunk_samples(chunk_s, 16000)

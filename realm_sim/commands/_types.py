@@ -20,6 +20,16 @@ def at_least(least: int):
     return parse
 
 
+def between(least: int, most: int):
+    """An integer type that refuses values outside [least, most]."""
+    def parse(text: str) -> int:
+        value = at_least(least)(text)
+        if value > most:
+            raise argparse.ArgumentTypeError(f"must be at most {most}, got {value}")
+        return value
+    return parse
+
+
 def seed(text: str) -> int:
     """A random seed: an integer in [0, 2^32)."""
     value = at_least(0)(text)

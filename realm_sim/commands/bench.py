@@ -27,6 +27,7 @@ import numpy as np
 
 from realm_sim import constants
 from realm_sim.atomic import atomic_path
+from realm_sim.commands._types import between
 from realm_sim.errors import InputError
 
 DOCS = constants.ROOT_DIR / "docs" / "BENCHMARKS.md"
@@ -41,7 +42,7 @@ def add_arguments(parser) -> None:
                         help="speech length (default: 30 s of the bundled example)")
     parser.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint (default: REALM's in assets/)")
     parser.add_argument("--size", default="640x480", help="render size WxH (default: 640x480, the demo's)")
-    parser.add_argument("--batch", type=int, default=32, help="clips per batch for batched throughput (default: 32)")
+    parser.add_argument("--batch", type=between(1, 4096), default=32, help="clips per batch for batched throughput (default: 32)")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per figure, best kept (default: 3)")
     parser.add_argument("--docs", type=Path, default=DOCS,
                         help="benchmarks page to update (default: docs/BENCHMARKS.md)")
@@ -181,8 +182,8 @@ def run(args) -> int:
 
     if not MIN_SECONDS <= args.seconds <= MAX_SECONDS:
         raise InputError(f"--seconds: {MIN_SECONDS:g} to {MAX_SECONDS:g} s of speech, got {args.seconds}")
-    if args.batch < 1 or args.repeats < 1:
-        raise InputError("--batch and --repeats must be at least 1")
+    if args.repeats < 1:
+        raise InputError("--repeats must be at least 1")
     size = parse_size(args.size)
     if args.update_docs and not args.docs.is_file():
         raise InputError(f"{args.docs}: benchmarks page not found (pass --docs or --no-docs)")

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from realm_sim import constants
-from realm_sim.commands._types import seed
+from realm_sim.commands._types import between, seed
 from realm_sim.errors import InputError
 
 
@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="run on a virtual clock: deterministic, as fast as the CPU allows")
     parser.add_argument("--rerun-serve", action="store_true",
                         help="serve a live Rerun view on 127.0.0.1 (face video and key channels)")
-    parser.add_argument("--rerun-port", type=int, default=9876, help="gRPC port of the live view (default 9876)")
+    parser.add_argument("--rerun-port", type=between(1, 65535), default=9876, help="gRPC port of the live view (default 9876)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
 
 
