@@ -124,7 +124,8 @@ def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
                                             ({"gated_fusion": "yes"}, "gated_fusion must be true or false"),
                                             ({"alibi_slopes": [float("nan")] * 4}, "alibi_slopes must be finite"),
                                             ({"width": 31, "heads": 1, "alibi_slopes": [1]}, "width 31 must be even"),
-                                            ({"width": 40000}, r"parameters needs .* GiB, more than this machine")])
+                                            ({"width": 40000}, r"parameters needs .* GiB, more than this machine"),
+                                            ({"speaker_layers": 100000}, "speaker_layers must be at most 64")])
 def test_bad_model_config_is_a_one_line_input_error(model, message):
     with pytest.raises(InputError, match=message):
         Trainer(toy_dataset(), TrainConfig(model=model, stage1_epochs=1, stage2_epochs=0), progress=False)

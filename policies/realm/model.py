@@ -26,6 +26,9 @@ PRESET_DIMS = {  # preset -> (audio feature dim, expression dim, pose dim)
 }
 
 
+CONFIG_MOST = {"speaker_layers": 64, "decoder_layers": 64, "window": 1024}  # upper bounds of config fields
+
+
 @dataclass(frozen=True)
 class RealmConfig:
     """Widths, layer counts and ablation switches of one REALM generator."""
@@ -63,6 +66,8 @@ class RealmConfig:
             least = {"delay_frames": 0, "window": 2}.get(f.name, 1)
             if f.type == "int" and (isinstance(value, bool) or not isinstance(value, int) or value < least):
                 raise ValueError(f"{f.name} must be an integer >= {least}, got {value!r}")
+            if f.name in CONFIG_MOST and value > CONFIG_MOST[f.name]:  # layers and the W x W bias are built eagerly
+                raise ValueError(f"{f.name} must be at most {CONFIG_MOST[f.name]}, got {value}")
         if not (isinstance(self.dropout, (int, float)) and not isinstance(self.dropout, bool)
                 and 0 <= self.dropout < 1):
             raise ValueError(f"dropout must be a number in [0, 1), got {self.dropout!r}")
