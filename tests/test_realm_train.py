@@ -131,6 +131,13 @@ def test_bad_model_config_is_a_one_line_input_error(model, message):
         Trainer(toy_dataset(), TrainConfig(model=model, stage1_epochs=1, stage2_epochs=0), progress=False)
 
 
+def test_a_run_folder_that_cannot_be_made_is_refused_before_training(tmp_path, capsys):
+    from realm_sim import cli
+    (tmp_path / "notes.txt").write_text("x")
+    assert cli.main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "notes.txt" / "run")]) == 2
+    assert "cannot write the run folder here" in capsys.readouterr().err
+
+
 def test_diverging_or_mismatched_runs_are_input_errors_and_leave_no_run_folder(tmp_path):
     """A loss that is no longer finite stops the run with a one-line error; the run folder (with its
     config.json) appears only with the first epoch's checkpoint. A run of other dimensions does not resume."""

@@ -31,7 +31,7 @@ from torch.utils.data.distributed import DistributedSampler
 from tqdm import tqdm
 
 from realm_sim import metrics
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import atomic_path, make_parent
 from realm_sim.errors import InputError
 from policies.realm.checkpoint import (Normalization, generator_payload, read_checkpoint, save_checkpoint)
 from policies.realm.model import Discriminator, RealmConfig, RealmGenerator, check_fits_in_memory
@@ -303,7 +303,7 @@ class Trainer:
     def _write_config(self) -> None:
         """Create the run folder with its config.json, once."""
         if not (self.out / "config.json").exists():
-            self.out.mkdir(parents=True, exist_ok=True)
+            make_parent(self.out / "config.json")  # the run folder itself; a failure names it
             with atomic_path(self.out / "config.json") as tmp:
                 tmp.write_text(json.dumps({"train": asdict(self.config), "model": self.cfg.to_dict()}, indent=2))
 

@@ -33,6 +33,7 @@ def run(args) -> int:
     import torch.distributed as dist
 
     from realm_sim.datasets import open_dataset
+    from realm_sim.demo import check_writable
     from policies.realm.train import TrainConfig, Trainer
 
     settings = {}
@@ -41,6 +42,7 @@ def run(args) -> int:
             settings = json.loads(Path(args.config).read_text())
         except (OSError, ValueError) as err:
             raise InputError(f"{args.config}: not a readable JSON file ({err})") from None
+    check_writable(Path(args.out), True, "run folder")  # before any training (an existing one is the trainer's)
     if args.resume and not (Path(args.out) / "checkpoint.pt").is_file():
         raise InputError(f"{args.out}: no checkpoint.pt to resume")
     if args.resume and not args.config and (Path(args.out) / "config.json").is_file():
