@@ -347,7 +347,10 @@ def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str |
     poses = []
     try:
         for motion, label in zip(motions, labels):
-            grounded = ground(motion, spec, rules)
+            try:
+                grounded = ground(motion, spec, rules)
+            except InputError as err:  # a motion the spec cannot drive (its frame rate): name it
+                raise InputError(f"{label}: {err}") from None
             qpos = []
             simulate(twin, grounded.command, ticks_per_frame=grounded.ticks_per_frame,
                      on_frame=lambda k: qpos.append(twin.data.qpos.copy()))

@@ -103,7 +103,7 @@ def test_bad_input(files, tmp_path):
     assert not (tmp_path / "a.npz").exists() and not (tmp_path / "b.npz").exists()
 
 
-def test_generate_refuses_bad_arguments_without_touching_files(files, tmp_path):
+def test_generate_refuses_bad_arguments_without_touching_files(files, tmp_path, capsys):
     """An --out that is not .npz is refused (it used to be written as <stem>.npz over an existing file),
     and bad --threads / --seed values are usage errors, not tracebacks."""
     wav, ckpt = str(files / "speech.wav"), str(files / "tiny.pt")
@@ -130,6 +130,11 @@ def test_generate_refuses_bad_arguments_without_touching_files(files, tmp_path):
     assert cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--history", str(history),
                      "--out", str(tmp_path / "a.npz")]) == 2
     assert not (tmp_path / "a.npz").exists()
+    save_motion_npz(history, FaceMotion(np.zeros((2, 52)), np.zeros((2, 3)), 24.0))
+    capsys.readouterr()
+    assert cli.main(["generate", "--audio", wav, "--checkpoint", ckpt, "--history", str(history),
+                     "--out", str(tmp_path / "a.npz")]) == 2
+    assert f"{history}: history: 24.0 fps but the checkpoint runs at 30.0 fps" in capsys.readouterr().err
 
 
 def test_streaming_matches_offline_with_fixed_latency(files):

@@ -84,7 +84,11 @@ def run(args) -> int:
             raise InputError(f"{args.checkpoint}: --audio needs a robot-preset checkpoint (log-mel features); "
                              f"this one is {policy.preset}")
         _check(policy, "robot", 52, 3, features.shape[1])
-        motion = policy.generate(features, policy.fps, history=history, seed=args.seed)
+        try:
+            motion = policy.generate(features, policy.fps, history=history, seed=args.seed)
+        except InputError as err:  # name the file a history problem comes from
+            raise InputError(f"{args.history}: {err}" if args.history and str(err).startswith("history") else
+                             str(err)) from None
         save_motion_npz(out, motion)
         print(f"wrote {out}: {motion.frames} frames at {motion.fps:g} fps")
         return 0
