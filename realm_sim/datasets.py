@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -173,8 +174,15 @@ def _open_synthetic(root: Path, options: dict) -> ListenerDataset:
             raise InputError(f"{meta_path}: missing field '{key}'")
     if not isinstance(meta["splits"], dict) or not meta["splits"]:
         raise InputError(f"{meta_path}: 'splits' must map split names to lists of clip ids")
+    fps = meta["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+        raise InputError(f"{meta_path}: 'fps' must be a positive number, got {fps!r}")
+    if meta["preset"] != "robot":  # the synthetic benchmark is the robot preset's
+        raise InputError(f"{meta_path}: 'preset' must be 'robot' for a synthetic data set, got {meta['preset']!r}")
     index = {}
     for split, clip_ids in meta["splits"].items():
+        if not isinstance(clip_ids, list) or not all(isinstance(c, str) and c for c in clip_ids):
+            raise InputError(f"{meta_path}: split '{split}' must be a list of clip ids (strings)")
         if not clip_ids:
             raise InputError(f"{meta_path}: split '{split}' has no clips")
         entries = []
@@ -185,8 +193,7 @@ def _open_synthetic(root: Path, options: dict) -> ListenerDataset:
                     raise InputError(f"{folder / name}: missing (clip '{clip_id}' of split '{split}')")
             entries.append({"clip_id": clip_id, "folder": folder})
         index[split] = entries
-    fps = float(meta["fps"])
-    return ListenerDataset(root, "synthetic", str(meta["preset"]), fps, tuple(meta["splits"]),
+    return ListenerDataset(root, "synthetic", "robot", float(fps), tuple(meta["splits"]),
                            str(meta.get("name", root.name)), index, _load_synthetic_clip, _options=options)
 
 

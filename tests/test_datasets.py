@@ -73,7 +73,15 @@ def test_synthetic_missing_file_and_empty_split_are_named(synth_root, tmp_path):
     (broken / "dataset.json").write_text(json.dumps(meta))
     with pytest.raises(InputError, match="split 'test' has no clips"):
         open_dataset(broken)
-    meta["splits"]["test"] = json.loads((synth_root / "dataset.json").read_text())["splits"]["test"]
+    good = json.loads((synth_root / "dataset.json").read_text())
+    for field, value, message in (("fps", "x", "'fps' must be a positive number"), ("fps", float("nan"), "'fps'"),
+                                  ("preset", "zzz", "'preset' must be 'robot'"),
+                                  ("splits", {"test": [5]}, "split 'test' must be a list of clip ids"),
+                                  ("splits", {"test": "clip_0001"}, "split 'test' must be a list")):
+        (broken / "dataset.json").write_text(json.dumps({**good, field: value}))
+        with pytest.raises(InputError, match=f"dataset.json: {message}"):
+            open_dataset(broken)
+    meta["splits"]["test"] = good["splits"]["test"]
     (broken / "dataset.json").write_text(json.dumps(meta))
     shutil.copy(synth_root / victim.relative_to(broken), victim)
     wav = victim.with_name("speaker.wav")
