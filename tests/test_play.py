@@ -159,6 +159,8 @@ def test_face_motion_goes_through_grounding(tmp_path, capsys):
     assert "at24.npz: " in capsys.readouterr().err and not (tmp_path / "odd").exists()
     assert main(["play", str(source), "--out", str(tmp_path / "odd"), "--camera", "bogus"]) == 2  # no --video
     assert "--camera bogus: no such camera" in capsys.readouterr().err
+    assert main(["play", str(source), "--out", str(tmp_path / "odd"), "--size", "7x7"]) == 2
+    assert "--size 7x7: must be within 16x16" in capsys.readouterr().err
     assert main(["play", str(source), "--out", str(tmp_path), "--overwrite"]) == 2  # the folder holds the input
     assert "is or holds this command's input" in capsys.readouterr().err and source.exists()
 

@@ -169,7 +169,8 @@ def test_model_info_refuses_bad_configs_in_one_line(tmp_path, capsys):
     """model-info: a config that is not an object of fields, or whose fields are out of range, is exit 2."""
     from realm_sim import cli
     cases = {"list.json": "[1, 2]", "heads.json": '{"heads": 3}', "type.json": '{"width": "big"}',
-             "nested.json": '{"train": {}, "model": {"decoder_layers": 0}}', "huge.json": '{"width": 4000000}'}
+             "nested.json": '{"train": {}, "model": {"decoder_layers": 0}}', "huge.json": '{"width": 4000000}',
+             "dims.json": '{"audio_dim": 100000000}'}
     for name, text in cases.items():
         (tmp_path / name).write_text(text)
         assert cli.main(["model-info", "--preset", "robot", "--config", str(tmp_path / name)]) == 2

@@ -42,8 +42,11 @@ def run(args) -> int:
             if not isinstance(overrides, dict) or not isinstance(overrides.get("model", overrides), dict):
                 raise InputError(f"{args.config}: expected an object of REALM model fields (or a run's config.json)")
             overrides = dict(overrides.get("model", overrides))
-            for key in ("audio_dim", "expression_dim", "pose_dim"):
-                overrides.pop(key, None)
+            preset_dims = RealmConfig.for_preset(args.preset).to_dict()
+            for key in ("audio_dim", "expression_dim", "pose_dim"):  # a run's config.json repeats its data's
+                if key in overrides and overrides.pop(key) != preset_dims[key]:
+                    raise InputError(f"{args.config}: {key} comes from --preset {args.preset} "
+                                     f"({preset_dims[key]}); pick the preset instead of setting it")
         try:
             base = RealmConfig.for_preset(args.preset).to_dict()
             cfg, preset = RealmConfig.from_dict({**base, **overrides}), args.preset

@@ -72,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
     if args.camera not in (twin.model.camera(i).name for i in range(twin.model.ncam)):
         cameras = ", ".join(twin.model.camera(i).name for i in range(twin.model.ncam))
         raise InputError(f"--camera {args.camera}: no such camera in the scene (cameras: {cameras})")
+    most = twin.model.vis.global_  # the off-screen buffer; checked with or without a video, like the camera
+    if not (16 <= args.size[0] <= most.offwidth and 16 <= args.size[1] <= most.offheight):
+        raise InputError(f"--size {args.size[0]}x{args.size[1]}: must be within 16x16 .. "
+                         f"{most.offwidth}x{most.offheight}")
     try:
         # Entered first: an existing output is refused before any work, and any failure leaves nothing.
         with output_folder(args.out, overwrite=args.overwrite, inputs=(args.file, args.spec, args.rules)) as folder:
