@@ -50,7 +50,7 @@ def output_folder(path: str | os.PathLike, overwrite: bool = False, inputs=()):
     `inputs` (paths; None skipped) even with it; on failure the temporary folder is removed.
     """
     path = Path(path)
-    refuse_inputs_in_output(path, inputs)
+    refuse_overwriting_inputs(path, inputs)
     if path.exists() and (not path.is_dir() or any(path.iterdir())) and not overwrite:
         raise InputError(f"{path}: output exists and is not empty (pass --overwrite to replace it)")
     make_parent(path)
@@ -76,24 +76,17 @@ def output_folder(path: str | os.PathLike, overwrite: bool = False, inputs=()):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def refuse_input_as_output(out: str | os.PathLike, inputs) -> None:
-    """InputError if the existing file `out` is one of the `inputs` (paths): --overwrite replaces an old
-    output, never the data the command reads."""
-    out = Path(out)
-    if out.is_file():
-        for path in inputs:
-            if Path(path).is_file() and os.path.samefile(out, path):
-                raise InputError(f"{out}: is one of this command's inputs; write the output elsewhere")
-
-
-def refuse_inputs_in_output(out: str | os.PathLike, inputs) -> None:
-    """InputError if the existing output folder `out` is, or holds, one of the `inputs` (paths; None skipped),
-    which replacing it would delete."""
+def refuse_overwriting_inputs(out: str | os.PathLike, inputs) -> None:
+    """InputError if the existing output `out` (a file or a folder) is, or holds, one of the `inputs` (paths;
+    None skipped): --overwrite replaces an old output, never the data the command reads."""
     out = Path(out)
     if out.exists():
         for given in inputs:
-            if given is not None and (Path(given).resolve() == out.resolve()
-                                      or out.resolve() in Path(given).resolve().parents):
+            if given is None or not Path(given).exists():
+                continue
+            if out.is_file() and os.path.samefile(out, given):
+                raise InputError(f"{out}: is one of this command's inputs; write the output elsewhere")
+            if os.path.samefile(out, given) or out.resolve() in Path(given).resolve().parents:
                 raise InputError(f"{out}: is or holds this command's input {given}; write the output elsewhere")
 
 

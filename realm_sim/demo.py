@@ -147,7 +147,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
              camera: str = "front", progress: bool = True) -> DemoResult:
     """Speech (WAV; default: the bundled example) to a run folder with motion, commands, tracking and
     summary and (by default) a video: the face, and under it a strip half the face's height."""
-    from realm_sim.render import FaceRenderer, VideoWriter, write_png  # first: picks the GL backend
+    from realm_sim.render import FaceRenderer, VideoWriter, check_view, write_png  # first: picks the GL backend
 
     from realm_sim.audio import audio_features, load_wav
     from realm_sim.grounding import ground
@@ -170,9 +170,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
         rules = load_rules(rules_path, channels=spec.names) if rules_path is not None else None
         policy = load_policy_for_robot(checkpoint)
         twin = Twin(spec)
-        cameras = [twin.model.camera(i).name for i in range(twin.model.ncam)]
-        if camera not in cameras:  # checked with or without a video: a typo is never silently ignored
-            raise InputError(f"--camera {camera}: no such camera in the scene (cameras: {', '.join(cameras)})")
+        check_view(twin, camera, *size)
         fps = spec.timing.fps
         if abs(getattr(policy, "fps", fps) - fps) > 1e-6:
             raise InputError(f"checkpoint runs at {policy.fps} fps but {spec.path or 'the spec'} has fps {fps}")

@@ -90,6 +90,19 @@ def gl_backend() -> str:
     return os.environ.get("MUJOCO_GL", "default")
 
 
+def check_view(twin: "Twin", camera: str, width: int, height: int) -> None:
+    """InputError naming the option unless `camera` is one of the scene's and width x height fits its
+    off-screen buffer: what FaceRenderer checks, for the commands to check with or without a video, so a
+    typo is never silently ignored."""
+    model = twin.model
+    cameras = [model.camera(i).name for i in range(model.ncam)]
+    if camera not in cameras:
+        raise InputError(f"--camera {camera}: no such camera in the scene (cameras: {', '.join(cameras)})")
+    most = model.vis.global_
+    if not (16 <= width <= most.offwidth and 16 <= height <= most.offheight):
+        raise InputError(f"--size {width}x{height}: must be within 16x16 .. {most.offwidth}x{most.offheight}")
+
+
 class FaceRenderer:
     """Off-screen frames of a twin from one of the scene's cameras."""
 

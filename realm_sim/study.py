@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from realm_sim.atomic import atomic_path, output_folder, refuse_input_as_output
+from realm_sim.atomic import atomic_path, output_folder, refuse_overwriting_inputs
 from realm_sim.errors import InputError
 
 CRITERIA = ("naturalness", "synchrony", "appropriateness", "preference")
@@ -186,7 +186,7 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
     check_writable(key_path, overwrite, "answer key")
     if key_path.is_dir():
         raise InputError(f"{key_path}: the answer key is a file; this is a folder")
-    refuse_input_as_output(key_path, itertools.chain(Path(data).rglob("*"),
+    refuse_overwriting_inputs(key_path, itertools.chain(Path(data).rglob("*"),
                                                      *(Path(folder).rglob("*") for folder in methods.values())))
     spec = load_spec(spec_path) if spec_path is not None else load_spec()
     rules = load_rules(rules_path, channels=spec.names) if rules_path is not None else None

@@ -15,7 +15,7 @@ import itertools
 from pathlib import Path
 
 from realm_sim import evaluation
-from realm_sim.atomic import refuse_input_as_output
+from realm_sim.atomic import refuse_overwriting_inputs
 from realm_sim.errors import InputError
 
 
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if args.split:
         folders.append(Path(args.pred) / args.split)
     data_files = Path(args.data).rglob("*") if args.data else ()
-    refuse_input_as_output(out, itertools.chain((f for d in folders for f in d.glob("*.npz")), data_files))
+    refuse_overwriting_inputs(out, itertools.chain((f for d in folders for f in d.glob("*.npz")), data_files))
     if args.data is not None:
         paired = evaluation.pair_dataset(args.data, args.split, args.pred)
     else:

@@ -79,7 +79,7 @@ def load_streaming_policy(path: Path | None):
 
 def run(args: argparse.Namespace) -> int:
     from realm_sim import live, retarget
-    from realm_sim.atomic import output_folder, refuse_inputs_in_output
+    from realm_sim.atomic import output_folder, refuse_overwriting_inputs
     from realm_sim.demo import check_writable
     from realm_sim.sim import SimulationError
     from realm_sim.spec import load_spec
@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     check_writable(args.out, args.overwrite, "output folder")
-    refuse_inputs_in_output(args.out, (args.audio, args.spec, args.rules, args.checkpoint))  # before the session
+    refuse_overwriting_inputs(args.out, (args.audio, args.spec, args.rules, args.checkpoint))  # before the session
     spec = load_spec(args.spec)
     rules = retarget.load_rules(args.rules, channels=spec.names) if args.rules else None
     policy = load_streaming_policy(args.checkpoint)

@@ -64,18 +64,13 @@ def is_command_file(path: Path) -> bool:
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     from realm_sim.sim import SimulationError, simulate  # imports the GL backend choice before mujoco
+    from realm_sim.render import check_view
     from realm_sim.twin import Twin
 
     spec = load_spec(args.spec)
     twin = Twin(spec)
     render = args.video or args.rerun
-    if args.camera not in (twin.model.camera(i).name for i in range(twin.model.ncam)):
-        cameras = ", ".join(twin.model.camera(i).name for i in range(twin.model.ncam))
-        raise InputError(f"--camera {args.camera}: no such camera in the scene (cameras: {cameras})")
-    most = twin.model.vis.global_  # the off-screen buffer; checked with or without a video, like the camera
-    if not (16 <= args.size[0] <= most.offwidth and 16 <= args.size[1] <= most.offheight):
-        raise InputError(f"--size {args.size[0]}x{args.size[1]}: must be within 16x16 .. "
-                         f"{most.offwidth}x{most.offheight}")
+    check_view(twin, args.camera, *args.size)
     try:
         # Entered first: an existing output is refused before any work, and any failure leaves nothing.
         with output_folder(args.out, overwrite=args.overwrite, inputs=(args.file, args.spec, args.rules)) as folder:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from realm_sim.atomic import atomic_path, refuse_input_as_output
+from realm_sim.atomic import atomic_path, refuse_overwriting_inputs
 from realm_sim.commands._types import seed
 from realm_sim.errors import InputError
 
@@ -64,7 +64,7 @@ def _analyze(args) -> int:
     if args.json is not None and args.json.exists() and not args.overwrite:
         raise InputError(f"{args.json}: exists (pass --overwrite to replace it)")
     if args.json is not None:
-        refuse_input_as_output(args.json, [*args.ratings, args.key])
+        refuse_overwriting_inputs(args.json, [*args.ratings, args.key])
     key = study.load_key(args.key)
     result = study.analyze(study.read_ratings(args.ratings, key), study.attention_clips(key))
     print(study.format_report(result))
