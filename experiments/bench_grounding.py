@@ -94,9 +94,8 @@ def bench_ruckig(dofs: int = 21, updates: int = 18000, hz: float = 300.0, ticks_
 def listener_clip(seconds: float = 60.0, fps: float = 30.0, seed: int = 0) -> FaceMotion:
     """A listener's face motion as the synthetic benchmark draws it (sway, gaze, blinks, nods, brow raises,
     smiles after the speaker's cues): clip 0 of `realm-sim dataset synth --seed SEED`, `seconds` long."""
-    config = synth.SynthConfig(clips=3, seed=seed, fps=fps, duration_s=(seconds, seconds))
-    speakers, listeners = synth.identities(seed)
-    x, head = synth.generate_clip(config, 0, synth.clip_speaker(seed, 0, speakers), listeners[0])["listener"]
+    x, head = synth.draw_clip(synth.SynthConfig(clips=3, seed=seed, fps=fps, duration_s=(seconds, seconds)),
+                              0)["listener"]
     return FaceMotion(x, head, fps)
 
 

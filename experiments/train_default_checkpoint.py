@@ -157,20 +157,18 @@ def oracle_references(predictions: list, dataset, split: str = "test", draws: in
     does would give it, and with the draw's gaze excursions from the median, scaled by each of
     REALM_GAZE_SHARES, added to its own gaze as well (clipped to the blendshapes' [0, 1]). Figures over
     draws are averaged."""
-    meta = json.loads((Path(dataset.root) / "dataset.json").read_text())
-    generator = {k: v for k, v in meta["generator"].items() if k != "version"}
-    config = synth.SynthConfig(**{**generator, "duration_s": tuple(generator["duration_s"])})
-    speakers, listeners = synth.identities(config.seed)
-    plan = {clip_id: (index, li) for index, (clip_id, _, li) in enumerate(synth.plan_splits(config))}
+    config = synth.config_of(dataset.root)
+    speakers, listeners = synth.identities(config.seed, config.speaker)
+    plan = {clip_id: (index, split, li) for index, (clip_id, split, li) in enumerate(synth.plan_splits(config))}
     names = constants.ARKIT_BLENDSHAPES
     blink = np.array([n.startswith("eyeBlink") for n in names])
     gaze = np.array([n.startswith("eyeLook") for n in names])
     realm = [p.expression for p in predictions]
     gt, redrawn = [], []
     for clip in dataset.clips(split):
-        index, li = plan[clip.clip_id]
+        index, clip_split, li = plan[clip.clip_id]
         gt.append(np.asarray(clip.listener_motion.expression, np.float64))
-        redrawn.append(synth.redraw_listener(config, index, synth.clip_speaker(config.seed, index, speakers),
+        redrawn.append(synth.redraw_listener(config, index, synth.clip_speaker(config.seed, index, speakers, clip_split),
                                              listeners[li], draws))
     medians = [np.median(r, axis=0) for r in redrawn]
 

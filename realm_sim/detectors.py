@@ -217,8 +217,7 @@ def speech_cues(samples: np.ndarray, sample_rate_hz: float, fps: float, frames: 
     feats = audio.audio_features(samples, sample_rate_hz, fps, frames)
     f0 = audio.pitch_hz(samples, sample_rate_hz, fps, len(feats))
     energy = feats[:, audio.N_MELS]
-    lo, hi = np.percentile(energy, [5, 95])
-    sounding = energy > lo + 0.3 * (hi - lo)
+    sounding = _sounding(energy)
     min_run = int(np.ceil(PAUSE_MIN_S * fps))
     pauses = [s for s, e in _runs(~sounding) if e - s >= min_run and s > 0 and sounding[s - 1]]
     voiced = (f0 > 0) & sounding
@@ -233,6 +232,16 @@ def speech_cues(samples: np.ndarray, sample_rate_hz: float, fps: float, frames: 
                 emphasis[-1] = (emphasis[-1][0], e)
     return {"pause_onset": np.array(pauses, dtype=np.int64),
             "emphasis": np.array([s for s, _ in emphasis], dtype=np.int64)}
+
+
+def _sounding(energy: np.ndarray) -> np.ndarray:
+    lo, hi = np.percentile(energy, [5, 95])
+    return energy > lo + 0.3 * (hi - lo)
+
+
+def sounding_frames(samples: np.ndarray, sample_rate_hz: float, fps: float, frames: int | None = None) -> np.ndarray:
+    """Frames (bool, T) whose log energy is above `speech_cues`' silence threshold."""
+    return _sounding(audio.audio_features(samples, sample_rate_hz, fps, frames)[:, audio.N_MELS])
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:

@@ -1,8 +1,13 @@
 """Synthetic dyadic benchmark: speaker audio and motion, a reacting listener, and the hidden truth.
 
-Per clip the speaker talks in spurts (syllable-rate amplitude modulation, a declining pitch contour)
-separated by pauses, with emphasis syllables (pitch and energy peaks) and laughter bursts. The
-listener sways and drifts its gaze, nods after pause onsets and emphasis, raises its brows after
+Per clip the speaker talks in phrases separated by pauses, with emphasised words and laughter
+bursts. By default the speaker is real synthesised speech (espeak-ng driven by SSML, `speech.py`):
+each phrase is one utterance whose `<mark>`s give the exact sample where an emphasised word starts
+and where the phrase's sound ends, and phrases are placed so that every pause onset falls on a
+frame boundary. Some pauses are long stretches of silence, and every clip has a background bed
+(near-silence, room tone, fan noise or distant babble) far below the speech. The buzz speaker of
+earlier versions (`speaker="buzz"`: syllable-rate amplitude modulation of a harmonic voice) stays
+for comparison. The listener sways and drifts its gaze, nods after pause onsets and emphasis, raises its brows after
 emphasis and smiles after laughter, each reaction starting `lag_frames` (+-1 frame jitter) after its
 cue with a per-listener probability and amplitude, and blinks as a renewal process (some blinks tied
 to pause onsets). Everything is drawn from `numpy.random.default_rng` seeded by (seed, clip), and
@@ -17,19 +22,22 @@ Conventions (the shared detectors' terms, so the truth can be checked from the s
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import json
 from dataclasses import asdict, dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import scipy.signal
 
-from realm_sim import audio, constants
+from realm_sim import audio, constants, sentences, speech
 from realm_sim.atomic import atomic_path, output_folder
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, save_motion_npz
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: the speech speaker (the default), silence and noise stretches
 SAMPLE_RATE_HZ = 16000
 PAUSE_CUE_MIN_S = 0.45  # silences at least this long start with a pause-onset cue
 SHORT_PAUSE_S = (0.12, 0.3)  # hesitations inside a turn: never cues
@@ -44,6 +52,7 @@ B = {name: i for i, name in enumerate(constants.ARKIT_BLENDSHAPES)}
 FPS_RANGE = (10.0, 240.0)  # frame rates the generator's timings (2-frame saccades, cue spacing) are meant for
 CLIP_S_RANGE = (4.0, 3600.0)  # clip durations, s
 MAX_CLIPS = 100_000  # about 1,250 hours at the default durations
+SPEAKER_KINDS = ("speech", "buzz")
 
 
 @dataclass
@@ -54,6 +63,7 @@ class SynthConfig:
     fps: float = 30.0
     duration_s: tuple[float, float] = (30.0, 60.0)
     sample_rate_hz: int = SAMPLE_RATE_HZ
+    speaker: str = "speech"  # or "buzz", the harmonic speaker of generator version 1
 
 
 @dataclass
@@ -118,16 +128,24 @@ def make_listeners(rng: np.random.Generator, n: int, prefix: str) -> list[Listen
     return out
 
 
-def identities(seed: int) -> tuple[list[Speaker], list[Listener]]:
-    """The benchmark's speakers and listeners (seen ones, then out-of-domain ones) for `seed`."""
+def identities(seed: int, speaker: str = "speech") -> tuple[list, list[Listener]]:
+    """The benchmark's speakers and listeners (seen ones, then out-of-domain ones) for `seed`.
+
+    The listeners are the same for both kinds of speaker; speech speakers come from their own stream.
+    """
     rng = np.random.default_rng([seed, 2**31 - 1])
-    speakers = make_speakers(rng)
-    return speakers, make_listeners(rng, N_SEEN_LISTENERS, "lst") + make_listeners(rng, N_OOD_LISTENERS, "ood")
+    buzz = make_speakers(rng)
+    listeners = make_listeners(rng, N_SEEN_LISTENERS, "lst") + make_listeners(rng, N_OOD_LISTENERS, "ood")
+    if speaker == "buzz":
+        return buzz, listeners
+    return make_speech_speakers(np.random.default_rng([seed, 2**31 - 2])), listeners
 
 
-def clip_speaker(seed: int, index: int, speakers: list[Speaker]) -> Speaker:
-    """The speaker of clip `index`."""
-    return speakers[int(np.random.default_rng([seed, index, 1]).integers(N_SPEAKERS))]
+def clip_speaker(seed: int, index: int, speakers: list, split: str):
+    """The speaker of clip `index`: speech speakers held out for ood speak only there."""
+    pool = speakers if not isinstance(speakers[0], SpeechSpeaker) else [
+        s for s in speakers if s.held_out == (split == "ood")]
+    return pool[int(np.random.default_rng([seed, index, 1]).integers(len(pool)))]
 
 
 # --- the speaker's timeline and waveform ----------------------------------------------------------
@@ -222,6 +240,256 @@ def synthesize_speech(rng: np.random.Generator, spk: Speaker, timeline: dict, fr
     samples = spk.level * speech / 2.0 + 1e-3 * rng.standard_normal(n)
     env_frames = np.interp((np.arange(frames) + 0.5) / fps, t, env)
     return samples.astype(np.float32), env_frames
+
+
+# --- the speech speaker -----------------------------------------------------------------------------
+
+ACCENTS = ("en-us", "en", "en-gb-scotland", "en-029", "en-gb-x-rp", "en-us-nyc", "en-gb-x-gbclan", "en-gb-x-gbcwmd")
+VARIANTS = {"female": ("f1", "f2", "f3", "f4", "f5"), "male": ("m1", "m2", "m3", "m4", "m5", "m6", "m7")}
+N_SPEECH_SPEAKERS, N_OOD_SPEAKERS = 12, 3  # the last N_OOD_SPEAKERS speak only in the ood split
+BEDS = ("quiet", "room", "fan", "babble")  # the background under every clip
+BED_LEVEL_DB = {"quiet": (-62.0, -55.0), "room": (-48.0, -38.0), "fan": (-44.0, -34.0), "babble": (-40.0, -32.0)}
+STRETCH_PROB, STRETCH_S = 0.12, (3.0, 10.0)  # a pause is a long stretch of silence with this probability
+HESITATION_S = (0.12, 0.28)  # gaps inside a turn (between phrases or `<break>`s in one): never cues
+END_FADE_S = 0.005  # a phrase's audio ends this long after its end mark
+VOWEL_INITIALS = "aeiouAEIOUV@03"  # espeak-ng's English vowel mnemonics start with one of these
+
+
+@dataclass
+class SpeechSpeaker:
+    speaker_id: str
+    language: str
+    variant: str
+    gender: str
+    rate_wpm: int
+    pitch: int
+    pitch_range: int
+    laugh_f0_hz: float
+    level: float  # RMS of the speech while sounding
+    emphasis_prob: float  # per phrase
+    two_clause_prob: float
+    laughter_prob: float  # per phrase end
+    jaw_gain: float
+    bob_rad: float
+    held_out: bool
+
+    @property
+    def voice(self) -> speech.Voice:
+        return speech.Voice(self.language, self.variant, self.rate_wpm, self.pitch, self.pitch_range)
+
+
+def make_speech_speakers(rng: np.random.Generator) -> list[SpeechSpeaker]:
+    """Twelve voices, women's and men's in turn, over every accent; the last three are held out for ood."""
+    languages = list(rng.permutation(ACCENTS)) + list(rng.choice(ACCENTS, N_SPEECH_SPEAKERS - len(ACCENTS)))
+    out, used = [], set()
+    for i, language in enumerate(languages):
+        gender = ("female", "male")[i % 2]
+        variant = str(rng.choice(VARIANTS[gender]))
+        while (language, variant) in used:
+            variant = str(rng.choice(VARIANTS[gender]))
+        used.add((language, variant))
+        female = gender == "female"
+        out.append(SpeechSpeaker(
+            f"spk{i:02d}", str(language), variant, gender, rate_wpm=int(rng.integers(145, 186)),
+            pitch=int(rng.integers(50, 76) if female else rng.integers(25, 51)), pitch_range=int(rng.integers(40, 81)),
+            laugh_f0_hz=float(rng.uniform(190, 240) if female else rng.uniform(110, 150)),
+            level=float(rng.uniform(0.05, 0.1)), emphasis_prob=float(rng.uniform(0.6, 0.9)),
+            two_clause_prob=float(rng.uniform(0.15, 0.4)), laughter_prob=float(rng.uniform(0.08, 0.2)),
+            jaw_gain=float(rng.uniform(0.35, 0.6)), bob_rad=float(rng.uniform(0.02, 0.05)),
+            held_out=i >= N_SPEECH_SPEAKERS - N_OOD_SPEAKERS))
+    return out
+
+
+def phrase_ssml(phrase: sentences.Phrase, emphasis: int | None, hesitations_ms: dict[int, int]) -> str:
+    """SSML of one phrase: marks around the emphasised word (stressed, higher and louder) and at the end.
+
+    The end mark follows a full stop but precedes "?", "!" and ",": espeak-ng emits a mark written
+    after those (or before a full stop) only after the clause's closing pause, 0.15 to 0.4 s past the
+    end of the sound; so placed, the mark sits within a few ms of it (measured over the voices).
+    """
+    parts = []
+    for i, word in enumerate(phrase.words):
+        if i == emphasis:
+            word = ('<mark name="emphasis"/><prosody pitch="+35%" volume="+60%"><emphasis level="strong">'
+                    f'{word}</emphasis></prosody><mark name="emphasis_end"/>')
+        parts.append(word)
+        if i in hesitations_ms:
+            parts.append(f'<break time="{hesitations_ms[i]}ms"/>')
+    end = '<mark name="end"/>'
+    closing = phrase.ending + end if phrase.ending == "." else end + phrase.ending
+    return f'<speak>{" ".join(parts)}{closing}</speak>'
+
+
+def _resample(x: np.ndarray, from_hz: int, to_hz: int) -> np.ndarray:
+    ratio = Fraction(to_hz, from_hz)
+    return scipy.signal.resample_poly(x, ratio.numerator, ratio.denominator).astype(np.float64)
+
+
+def _draw_phrase(rng: np.random.Generator, spk: SpeechSpeaker) -> dict:
+    """What a phrase will say: its words, up to three words to try emphasising (none for a plain phrase),
+    hesitations and the synthesiser seed."""
+    p = sentences.phrase(rng, 1 + int(rng.random() < spk.two_clause_prob))
+    emphases = ([int(i) for i in rng.permutation(p.emphasis_candidates)[:3]] if rng.random() < spk.emphasis_prob
+                else [])
+    hesitations = {i: int(rng.integers(*[int(1000 * h) for h in HESITATION_S])) for i in p.clause_ends
+                   if rng.random() < 0.35}
+    return {"phrase": p, "emphases": emphases, "hesitations_ms": hesitations, "seed": int(rng.integers(2**31))}
+
+
+def _say(spk: SpeechSpeaker, plan: dict, emphasis: int | None, sr: int) -> dict | None:
+    """A planned phrase synthesised and resampled to `sr`: audio cut at its end mark, and the emphasised
+    word's start, stressed-vowel onset and end in samples (from the word and phoneme events); None in
+    the rare case that espeak-ng drops one of the marks."""
+    p = plan["phrase"]
+    ssml = phrase_ssml(p, emphasis, plan["hesitations_ms"])
+    u = speech.speak(ssml, spk.voice, plan["seed"], label=f"speaker {spk.speaker_id}'s phrase")
+    wanted = {"end"} | ({"emphasis", "emphasis_end"} if emphasis is not None else set())
+    if not wanted <= set(u.marks):
+        return None
+    scale = sr / u.sample_rate_hz
+    end = u.marks["end"] * scale
+    x = _resample(u.samples, u.sample_rate_hz, sr)[:int(np.ceil(end + END_FADE_S * sr))]
+    x[int(np.ceil(end)):] *= np.linspace(1.0, 0.0, len(x) - int(np.ceil(end)))
+    said = {"audio": x, "end": end, "text": " ".join(p.words) + p.ending, "emphasis": None}
+    if emphasis is not None:
+        start = min((w for w in u.word_starts if w >= u.marks["emphasis"]), default=u.marks["emphasis"])
+        inside = [(at, name) for at, name in u.phonemes if start <= at < u.marks["emphasis_end"]]
+        stressed = [at for at, name in inside if name.startswith("'")] + [
+            at for at, name in inside if name[:1] in VOWEL_INITIALS] + [start]
+        said["emphasis"] = {"start": start * scale, "stress": stressed[0] * scale,
+                            "end": u.marks["emphasis_end"] * scale, "word": p.words[emphasis]}
+    return said
+
+
+def speech_timeline(rng: np.random.Generator, spk: SpeechSpeaker, frames: int, fps: float, sr: int) -> dict:
+    """Phrases, laughter bursts, stretches and cues of one clip, cues on frame boundaries.
+
+    A phrase is placed so that its end mark (the end of its sound) falls on a frame boundary: that
+    frame is the pause-onset cue when a silence of PAUSE_CUE_MIN_S or more follows. An emphasised
+    word's cue is the first frame boundary after the onset of its stressed vowel (where its pitch
+    accent is heard; a word's first consonant may be a silent closure). Cues are at least CUE_SPACING_S apart: a
+    phrase ending too soon after the last cue is followed by a hesitation and more talk, and an
+    emphasis that would break the spacing is spoken plainly instead.
+    """
+    phrases, laughs, cues, words, stretches = [], [], [], [], []
+    spacing = int(np.ceil(CUE_SPACING_S * fps))
+    min_pause = int(np.ceil(PAUSE_CUE_MIN_S * fps)) + 1
+    frame_samples = sr / fps
+    last_cue = -10**9
+    cursor = rng.uniform(0.3, 1.0) * sr  # sample where the next sound may start
+    while True:
+        plan = _draw_phrase(rng, spk)
+        said = None
+        for emphasis in plan["emphases"]:  # the first candidate word whose cue keeps the rules
+            said = _say(spk, plan, emphasis, sr)
+            if said is not None:
+                end_frame = int(np.ceil((cursor + said["end"]) / frame_samples))
+                start = int(round(end_frame * frame_samples - said["end"]))
+                cue = int(np.ceil((start + said["emphasis"]["stress"]) / frame_samples))
+                if (cue - last_cue >= spacing and end_frame - cue >= spacing
+                        and cue * frame_samples < start + said["emphasis"]["end"]):
+                    break
+                said = None
+        if said is None:  # said plainly: no emphasis keeps the rules (or espeak-ng lost a mark)
+            said = _say(spk, plan, None, sr)
+            if said is None:
+                continue
+        end_frame = int(np.ceil((cursor + said["end"]) / frame_samples))
+        start = int(round(end_frame * frame_samples - said["end"]))
+        if end_frame > frames - min_pause:
+            break
+        phrases.append({"start": start, "audio": said["audio"], "text": said["text"]})
+        if said["emphasis"] is not None:
+            w = said["emphasis"]
+            cue = int(np.ceil((start + w["stress"]) / frame_samples))
+            cues.append((cue, "emphasis"))
+            words.append({"word": w["word"], "start_s": (start + w["start"]) / sr,
+                          "stress_s": (start + w["stress"]) / sr, "end_s": (start + w["end"]) / sr, "frame": cue})
+            last_cue = cue
+        gap = rng.uniform(*HESITATION_S) * sr
+        if end_frame - last_cue < spacing:  # too soon for a cue: a hesitation, and the turn goes on
+            cursor = end_frame * frame_samples + gap
+            continue
+        if rng.random() < spk.laughter_prob and end_frame + 4 * fps < frames - min_pause:
+            laugh_start = int(np.ceil((end_frame * frame_samples + gap) / frame_samples))
+            laugh_end = laugh_start + int(round(rng.uniform(0.6, 1.2) * fps))
+            laughs.append((laugh_start, laugh_end))
+            cues.append((laugh_start, "laughter"))
+            last_cue = laugh_start
+            cursor = laugh_end * frame_samples + rng.uniform(*HESITATION_S) * sr  # talk on after laughing
+            continue
+        cues.append((end_frame, "pause_onset"))
+        last_cue = end_frame
+        if rng.random() < STRETCH_PROB:
+            pause = int(round(rng.uniform(*STRETCH_S) * fps))
+            stretches.append((end_frame, min(frames, end_frame + pause)))
+        else:
+            pause = int(np.clip(rng.lognormal(np.log(0.8), 0.45) * fps, min_pause, 2.5 * fps))
+        cursor = (end_frame + pause) * frame_samples
+    return {"phrases": phrases, "laughs": laughs, "cues": sorted(cues), "emphasised_words": words,
+            "stretches": stretches}
+
+
+def _pink_noise(rng: np.random.Generator, n: int, sr: int, exponent: float) -> np.ndarray:
+    """Noise whose power falls as 1 / f**exponent above 20 Hz, unit RMS."""
+    spectrum = np.fft.rfft(rng.standard_normal(n))
+    f = np.fft.rfftfreq(n, 1.0 / sr)
+    spectrum /= np.maximum(f, 20.0) ** (exponent / 2.0)
+    x = np.fft.irfft(spectrum, n)
+    return x / max(float(np.std(x)), 1e-12)
+
+
+def background_bed(rng: np.random.Generator, kind: str, n: int, sr: int, seen: list[SpeechSpeaker]) -> np.ndarray:
+    """Background noise of one kind at unit RMS: room tone, fan noise (hum and broadband), or distant babble."""
+    if kind in ("quiet", "room"):
+        return _pink_noise(rng, n, sr, 0.0 if kind == "quiet" else 1.0)
+    if kind == "fan":
+        t = np.arange(n) / sr
+        hum_hz = float(rng.choice([50.0, 60.0]))
+        hum = sum(np.sin(2 * np.pi * k * hum_hz * t + rng.uniform(0, 2 * np.pi)) / k for k in (1, 2, 3))
+        broadband = scipy.signal.sosfilt(scipy.signal.butter(2, rng.uniform(400, 900), fs=sr, output="sos"),
+                                         _pink_noise(rng, n, sr, 1.0))
+        x = broadband / np.std(broadband) + 0.5 * hum * (1.0 + 0.1 * np.sin(2 * np.pi * rng.uniform(0.2, 1.0) * t))
+        return x / np.std(x)
+    babble = np.zeros(n)
+    for _ in range(6):  # six talkers, each speaking without pause
+        talker = seen[int(rng.integers(len(seen)))]
+        at = -int(rng.uniform(0, 2.0) * sr)
+        while at < n:
+            said = _say(talker, _draw_phrase(rng, talker), None, sr)
+            said = said["audio"] if said is not None else np.zeros(int(0.5 * sr))
+            lo, hi = max(at, 0), min(n, at + len(said))
+            if hi > lo:
+                babble[lo:hi] += said[lo - at:hi - at]
+            at += len(said)
+    return babble / max(float(np.std(babble)), 1e-12)
+
+
+def speech_audio(rng: np.random.Generator, spk: SpeechSpeaker, timeline: dict, frames: int, fps: float, sr: int,
+                 seen: list[SpeechSpeaker]) -> tuple[np.ndarray, np.ndarray, str]:
+    """The clip's waveform (float32), the speech envelope at frame times and the background bed's kind."""
+    n = int(np.ceil(frames * sr / fps))
+    voice = np.zeros(n)
+    for ph in timeline["phrases"]:
+        end = min(n, ph["start"] + len(ph["audio"]))
+        voice[ph["start"]:end] += ph["audio"][:end - ph["start"]]
+    sounding = np.abs(voice) > 1e-4
+    voice *= spk.level / max(float(np.sqrt(np.mean(voice[sounding] ** 2))) if sounding.any() else 1.0, 1e-9)
+    for start, end in timeline["laughs"]:  # "ha" pulses: breathy, high and falling pitch
+        i0, i1 = int(np.ceil(start * sr / fps)), min(n, int(np.ceil(end * sr / fps)))
+        tl = np.arange(i1 - i0) / sr
+        pulse_hz = rng.uniform(4.0, 5.0)
+        pulse = np.clip(np.sin(np.pi * ((tl * pulse_hz) % 1.0) / 0.7), 0.0, None) * ((tl * pulse_hz) % 1.0 < 0.7)
+        ph = 2.0 * np.pi * np.cumsum(spk.laugh_f0_hz * (1.0 - 0.25 * tl / max(tl[-1], 1e-3))) / sr
+        burst = pulse * (0.5 * np.sin(ph) + 0.25 * np.sin(2 * ph) + 0.6 * rng.standard_normal(len(tl)))
+        voice[i0:i1] += 1.2 * spk.level * burst / max(float(np.sqrt(np.mean(burst ** 2))), 1e-9)
+    kind = BEDS[int(rng.integers(len(BEDS)))]
+    level = spk.level * 10.0 ** (rng.uniform(*BED_LEVEL_DB[kind]) / 20.0)
+    samples = voice + level * background_bed(rng, kind, n, sr, seen)
+    hop = sr / fps
+    rms = np.array([np.sqrt(np.mean(voice[int(k * hop):max(int(k * hop) + 1, int((k + 1) * hop))] ** 2))
+                    for k in range(frames)])
+    return samples.astype(np.float32), np.clip(rms / spk.level, 0.0, 2.0), kind
 
 
 # --- motion --------------------------------------------------------------------------------------
@@ -448,18 +716,34 @@ def plan_splits(config: SynthConfig) -> list[tuple[str, str, int]]:
     return plan
 
 
-def _clip_timeline(config: SynthConfig, index: int, speaker: Speaker) -> tuple:
+def _clip_timeline(config: SynthConfig, index: int, speaker) -> tuple:
     """(rng, frames, the speaker's timeline) of clip `index`, the rng left where the speech draws from it."""
     rng = np.random.default_rng([config.seed, index])
     frames = int(round(rng.uniform(*config.duration_s) * config.fps))
-    return rng, frames, speaker_timeline(rng, speaker, frames, config.fps)
+    if config.speaker == "buzz":
+        return rng, frames, speaker_timeline(rng, speaker, frames, config.fps)
+    return rng, frames, speech_timeline(rng, speaker, frames, config.fps, config.sample_rate_hz)
 
 
-def generate_clip(config: SynthConfig, index: int, speaker: Speaker, listener: Listener) -> dict:
-    """One clip's arrays and truth, drawn from the rng seeded by (seed, index)."""
+def generate_clip(config: SynthConfig, index: int, speaker, listener: Listener) -> dict:
+    """One clip's arrays and truth, drawn from the rng seeded by (seed, index).
+
+    With the speech speaker, call it in a fresh process (`speech.fresh_process_pool`, as
+    `generate_dataset` and `draw_clip` do): espeak-ng's output depends on what it said before.
+    """
     rng, frames, timeline = _clip_timeline(config, index, speaker)
     fps = config.fps
-    samples, env = synthesize_speech(rng, speaker, timeline, frames, fps, config.sample_rate_hz)
+    extra = {}
+    if config.speaker == "buzz":
+        samples, env = synthesize_speech(rng, speaker, timeline, frames, fps, config.sample_rate_hz)
+    else:
+        seen = [s for s in identities(config.seed)[0] if not s.held_out]
+        samples, env, bed = speech_audio(rng, speaker, timeline, frames, fps, config.sample_rate_hz, seen)
+        extra = {"background": bed,
+                 "stretches": [{"start_s": a / fps, "end_s": b / fps} for a, b in timeline["stretches"]],
+                 "emphasised_words": timeline["emphasised_words"],
+                 "phrases": [{"start_s": ph["start"] / config.sample_rate_hz, "text": ph["text"]}
+                             for ph in timeline["phrases"]]}
     spk_x, spk_r = speaker_motion(rng, speaker, timeline, env, frames, fps)
     lst_x, lst_r, reactions, blinks = listener_motion(rng, listener, timeline["cues"], frames, fps,
                                                       config.lag_frames)
@@ -473,18 +757,39 @@ def generate_clip(config: SynthConfig, index: int, speaker: Speaker, listener: L
         "blinks": blinks,
         "blink_rate_bpm": 60.0 * len(blinks) / duration_s,
         "blink_duration_ms": 1000.0 * float(np.mean([b["duration_s"] for b in blinks])) if blinks else None,
+        **extra,
     }
     return {"samples": samples, "speaker": (spk_x, spk_r), "listener": (lst_x, lst_r), "truth": truth}
 
 
-def redraw_listener(config: SynthConfig, index: int, speaker: Speaker, listener: Listener, draws: int,
+def draw_clip(config: SynthConfig, index: int) -> dict:
+    """Clip `index` of the benchmark `config` describes, exactly as `generate_dataset` writes it."""
+    split, listener = plan_splits(config)[index][1:]
+    speakers, listeners = identities(config.seed, config.speaker)
+    args = (config, index, clip_speaker(config.seed, index, speakers, split), listeners[listener])
+    if config.speaker == "buzz":
+        return generate_clip(*args)
+    with speech.fresh_process_pool(1) as pool:
+        return pool.submit(generate_clip, *args).result()
+
+
+def _cues_and_frames(config: SynthConfig, index: int, speaker) -> tuple[int, list]:
+    _, frames, timeline = _clip_timeline(config, index, speaker)
+    return frames, timeline["cues"]
+
+
+def redraw_listener(config: SynthConfig, index: int, speaker, listener: Listener, draws: int,
                     seed: int = 0) -> np.ndarray:
     """Blendshapes (draws x T x 52) of clip `index`'s listener drawn anew `draws` times against the same
     speaker (timeline, cues, lag): samples of the listener's distribution given everything the speaker
     does, the clip's own listener motion being one more. Draw d uses the rng seeded (config.seed, index,
     seed, d)."""
-    _, frames, timeline = _clip_timeline(config, index, speaker)
-    return np.stack([listener_motion(np.random.default_rng([config.seed, index, seed, d]), listener, timeline["cues"],
+    if config.speaker == "buzz":
+        frames, cues = _cues_and_frames(config, index, speaker)
+    else:
+        with speech.fresh_process_pool(1) as pool:
+            frames, cues = pool.submit(_cues_and_frames, config, index, speaker).result()
+    return np.stack([listener_motion(np.random.default_rng([config.seed, index, seed, d]), listener, cues,
                                      frames, config.fps, config.lag_frames)[0] for d in range(draws)])
 
 
@@ -521,8 +826,44 @@ def summarize(truths: dict[str, list[dict]], config: SynthConfig) -> dict:
     }
 
 
-def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool = False, progress=None) -> dict:
-    """Write the whole benchmark to `out_dir` (atomically) and return dataset.json's content."""
+@contextlib.contextmanager
+def _clip_maker(config: SynthConfig, workers: int):
+    """A function from clip jobs to clips in order: in this process for the buzz speaker, in a fresh
+    process per clip (at most 2 x workers ahead) for the speech speaker."""
+    if config.speaker == "buzz":
+        yield lambda jobs: (generate_clip(*job) for job in jobs)
+        return
+    pool = speech.fresh_process_pool(workers)
+
+    def make(jobs):
+        pending = collections.deque()
+        for job in jobs:
+            pending.append(pool.submit(generate_clip, *job))
+            if len(pending) >= 2 * workers:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+
+    try:
+        yield make
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def config_of(root: str | Path) -> SynthConfig:
+    """The generator settings a benchmark folder was written with (version 1 folders had the buzz speaker)."""
+    meta = json.loads((Path(root) / "dataset.json").read_text())
+    generator = {k: v for k, v in meta["generator"].items() if k != "version"}
+    generator.setdefault("speaker", "buzz")
+    return SynthConfig(**{**generator, "duration_s": tuple(generator["duration_s"])})
+
+
+def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool = False, progress=None,
+                     workers: int = 2) -> dict:
+    """Write the whole benchmark to `out_dir` (atomically) and return dataset.json's content.
+
+    `workers` processes synthesise the speech speaker's clips in parallel; the bytes do not depend on it.
+    """
     if not FPS_RANGE[0] <= config.fps <= FPS_RANGE[1]:
         raise InputError(f"--fps must be between {FPS_RANGE[0]:g} and {FPS_RANGE[1]:g}, got {config.fps}")
     lo, hi = config.duration_s
@@ -531,13 +872,19 @@ def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool =
                          f"{CLIP_S_RANGE[1]:g}, got {lo} {hi}")
     if not 0 <= config.lag_frames <= 2 * config.fps:
         raise InputError(f"--lag-frames must be between 0 and {int(2 * config.fps)}, got {config.lag_frames}")
-    speakers, listeners = identities(config.seed)
+    if config.speaker not in SPEAKER_KINDS:
+        raise InputError(f"--speaker must be one of {', '.join(SPEAKER_KINDS)}, got {config.speaker!r}")
+    if config.speaker == "speech":
+        speech.available()
+    speakers, listeners = identities(config.seed, config.speaker)
     plan = plan_splits(config)
     truths: dict[str, list[dict]] = {"train": [], "test": [], "ood": []}
     splits: dict[str, list[str]] = {"train": [], "test": [], "ood": []}
-    with output_folder(out_dir, overwrite=overwrite) as tmp:
-        for index, (clip_id, split, li) in enumerate(plan):
-            clip = generate_clip(config, index, clip_speaker(config.seed, index, speakers), listeners[li])
+    jobs = [(config, index, clip_speaker(config.seed, index, speakers, split), listeners[li])
+            for index, (_, split, li) in enumerate(plan)]
+    with output_folder(out_dir, overwrite=overwrite) as tmp, _clip_maker(config, workers) as make:
+        for index, clip in enumerate(make(jobs)):
+            clip_id, split, _ = plan[index]
             clip["truth"]["clip_id"] = clip_id
             write_clip(Path(tmp) / split / clip_id, clip, config)
             truths[split].append(clip["truth"])
@@ -545,7 +892,8 @@ def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool =
             if progress:
                 progress(index + 1, len(plan))
         meta = {
-            "name": f"realm-sim synthetic dyadic benchmark (seed {config.seed})", "format": "realm-sim-synth",
+            "name": f"realm-sim synthetic dyadic benchmark ({config.speaker} speaker, seed {config.seed})",
+            "format": "realm-sim-synth",
             "fps": config.fps, "preset": "robot", "sample_rate_hz": config.sample_rate_hz,
             "splits": splits,
             "generator": {"version": GENERATOR_VERSION, **asdict(config)},
@@ -555,3 +903,59 @@ def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool =
         meta["generator"]["duration_s"] = list(config.duration_s)
         save_json(Path(tmp) / "dataset.json", meta)
     return meta
+
+
+# --- the truth checked against the signals -------------------------------------------------------
+
+REACTION_ONSET_BLOCKS = {"nod": ("head", None), "brow_raise": ("blendshapes", B["browInnerUp"]),
+                         "smile": ("blendshapes", B["mouthSmileLeft"])}
+
+
+def truth_agreement(root: str | Path, tolerance_frames: int = 1) -> dict:
+    """How well every clip's truth.json agrees with its WAV and listener motion, read by the shared detectors.
+
+    - pause onsets: share of truth `pause_onset` cues with an energy-detected pause onset
+      (`detectors.speech_cues`) within +-`tolerance_frames`;
+    - emphasis (speech speaker): share of emphasised words whose cue time lies inside the word's span
+      from the synthesiser's events (after its stressed vowel's onset) and on a sounding frame of the WAV;
+    - reactions, per type: share of answered cues followed by a reaction onset of that type's channel
+      (`detectors.reaction_onsets`) at the reaction's stated lag, +-`tolerance_frames`.
+    """
+    from realm_sim import detectors
+    from realm_sim.motion import load_motion_npz
+
+    root = Path(root)
+    pauses = [0, 0]
+    emphasis = [0, 0]
+    reactions: dict[str, list[int]] = {k: [0, 0] for k in REACTION_ONSET_BLOCKS}
+    clips = sorted(root.glob("*/*/truth.json"))
+    if not clips:
+        raise InputError(f"{root}: no */*/truth.json (not a synthetic benchmark)")
+    for truth_path in clips:
+        truth = json.loads(truth_path.read_text())
+        listener = load_motion_npz(truth_path.parent / "listener.npz")
+        samples, sr = audio.load_wav(truth_path.parent / "speaker.wav")
+        found = detectors.speech_cues(samples, sr, listener.fps, listener.frames)["pause_onset"]
+        for cue in truth["cues"]:
+            if cue["type"] == "pause_onset":
+                pauses[0] += bool(len(found) and np.min(np.abs(found - cue["frame"])) <= tolerance_frames)
+                pauses[1] += 1
+        if "emphasised_words" in truth:
+            sounding = detectors.sounding_frames(samples, sr, listener.fps, listener.frames)
+            for word in truth["emphasised_words"]:
+                t = word["frame"] / listener.fps
+                emphasis[0] += bool(word["stress_s"] <= t < word["end_s"] and sounding[word["frame"]])
+                emphasis[1] += 1
+        onsets = {kind: detectors.reaction_onsets(getattr(listener, block) if column is None
+                                                  else getattr(listener, block)[:, column])
+                  for kind, (block, column) in REACTION_ONSET_BLOCKS.items()}
+        for r in truth["reactions"]:
+            cue = truth["cues"][r["cue"]]["frame"]
+            o = onsets[r["type"]]
+            reactions[r["type"]][0] += bool(np.any(np.abs(o - (cue + r["lag_frames"])) <= tolerance_frames))
+            reactions[r["type"]][1] += 1
+    share = lambda hit_total: (hit_total[0] / hit_total[1]) if hit_total[1] else None  # noqa: E731
+    return {"clips": len(clips), "tolerance_frames": tolerance_frames,
+            "pause_onsets": {"cues": pauses[1], "recovered": share(pauses)},
+            "emphasis": {"words": emphasis[1], "inside_word": share(emphasis)},
+            "reactions": {k: {"answered_cues": v[1], "onset_at_lag": share(v)} for k, v in reactions.items()}}

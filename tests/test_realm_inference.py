@@ -187,7 +187,7 @@ def default_checkpoint_run(tmp_path_factory):
     """The default checkpoint and the mean listener on a small benchmark it was not trained on."""
     data = tmp_path_factory.mktemp("default") / "data"
     subprocess.run([sys.executable, "-m", "realm_sim", "dataset", "synth", "--out", str(data), "--clips", "14",
-                    "--duration-s", "20", "25", "--seed", "11"], check=True, capture_output=True, cwd=ROOT)
+                    "--duration-s", "20", "25", "--seed", "11", "--speaker", "buzz"], check=True, capture_output=True, cwd=ROOT)
     ds = open_dataset(data)
     policy = RealmPolicy.load()
     mean_frame = np.concatenate([c.listener_motion.expression for c in ds.clips("train")]).mean(axis=0)

@@ -1,4 +1,7 @@
-"""Synthetic benchmark: determinism, robot-side ranges, and the truth recovered from the signals alone."""
+"""Synthetic benchmark: determinism, robot-side ranges, and the truth recovered from the signals alone.
+
+The speech speaker (espeak-ng) is the default; the buzz speaker of generator version 1 is checked too.
+"""
 
 import json
 from pathlib import Path
@@ -19,19 +22,42 @@ def _files(root: Path) -> dict:
     return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def test_same_seed_gives_identical_bytes_and_other_seeds_differ(tmp_path):
-    _generate(tmp_path / "a", seed=7)
-    _generate(tmp_path / "b", seed=7)
-    _generate(tmp_path / "c", seed=8)
+@pytest.mark.parametrize("speaker", ["speech", "buzz"])
+def test_same_seed_gives_identical_bytes_and_other_seeds_differ(tmp_path, speaker):
+    _generate(tmp_path / "a", seed=7, speaker=speaker)
+    synth.generate_dataset(synth.SynthConfig(clips=3, seed=7, duration_s=(8.0, 10.0), speaker=speaker),
+                           tmp_path / "b", workers=1)  # the bytes do not depend on the workers
+    _generate(tmp_path / "c", seed=8, speaker=speaker)
     a, b, c = _files(tmp_path / "a"), _files(tmp_path / "b"), _files(tmp_path / "c")
     assert len(a) == 3 * 4 + 1 and a == b
     differing = [k for k in a if k in c and a[k] != c[k]]
     assert any(k.endswith("speaker.wav") for k in differing)
     assert any(k.endswith("listener.npz") for k in differing)
+    if speaker == "speech":  # other seeds: other voices and other words
+        meta_a, meta_c = (json.loads((tmp_path / x / "dataset.json").read_text()) for x in "ac")
+        voices = lambda m: [(s["language"], s["variant"], s["rate_wpm"]) for s in m["speakers"]]  # noqa: E731
+        assert voices(meta_a) != voices(meta_c)
+        texts = lambda root: {p["text"] for t in root.glob("*/*/truth.json")  # noqa: E731
+                              for p in json.loads(t.read_text())["phrases"]}
+        assert texts(tmp_path / "a") and not texts(tmp_path / "a") & texts(tmp_path / "c")
 
 
-def test_layout_ranges_identities_and_summary(tmp_path):
-    meta = _generate(tmp_path / "d", clips=7)
+def test_speech_speakers_voices_accents_and_held_out_ood_speakers(tmp_path):
+    speakers, _ = synth.identities(0)
+    voices = {(s.language, s.variant) for s in speakers}
+    assert len(voices) == len(speakers) >= 8
+    assert {s.gender for s in speakers} == {"female", "male"} and len({s.language for s in speakers}) >= 5
+    held_out = [s for s in speakers if s.held_out]
+    assert {s.gender for s in held_out} == {"female", "male"}
+    meta = _generate(tmp_path / "s", clips=20)
+    spk = {name: set(split["speakers"]) for name, split in meta["summary"]["splits"].items()}
+    assert spk["ood"] <= {s.speaker_id for s in held_out}
+    assert not (spk["train"] | spk["test"]) & {s.speaker_id for s in held_out}
+
+
+@pytest.mark.parametrize("speaker", ["speech", "buzz"])
+def test_layout_ranges_identities_and_summary(tmp_path, speaker):
+    meta = _generate(tmp_path / "d", clips=7, speaker=speaker)
     root = tmp_path / "d"
     on_disk = json.loads((root / "dataset.json").read_text())
     assert on_disk["summary"] == meta["summary"] and on_disk["preset"] == "robot" and on_disk["fps"] == 30.0
@@ -55,11 +81,43 @@ def test_layout_ranges_identities_and_summary(tmp_path):
             assert lst.blendshapes[:, constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")].max() > 0.85
 
 
+def test_speech_truth_agrees_with_the_signals_on_40_clips(tmp_path):
+    """The issue's bar: pause onsets in the WAV, emphasis inside its word, reactions at the stated lag."""
+    root = tmp_path / "forty"
+    synth.generate_dataset(synth.SynthConfig(clips=40, seed=5, duration_s=(12.0, 16.0)), root)
+    a = synth.truth_agreement(root)
+    assert a["clips"] == 40 and a["pause_onsets"]["cues"] >= 80 and a["emphasis"]["words"] >= 20
+    assert a["pause_onsets"]["recovered"] >= 0.95
+    assert a["emphasis"]["inside_word"] == 1.0
+    for kind, r in a["reactions"].items():
+        assert r["answered_cues"] >= 5 and r["onset_at_lag"] >= 0.95, kind
+    truths = [json.loads(p.read_text()) for p in root.glob("*/*/truth.json")]
+    assert {t["background"] for t in truths} == set(synth.BEDS)  # silence and every kind of noise
+
+
+def test_silence_stretches_are_silent_and_the_listener_idles_in_them(tmp_path):
+    root = tmp_path / "quiet"
+    synth.generate_dataset(synth.SynthConfig(clips=6, seed=2, duration_s=(40.0, 45.0)), root)
+    stretches = 0
+    for truth_path in root.glob("*/*/truth.json"):
+        truth = json.loads(truth_path.read_text())
+        samples, sr = audio.load_wav(truth_path.parent / "speaker.wav")
+        sounding = detectors.sounding_frames(samples, sr, truth["fps"], truth["frames"])
+        for s in truth["stretches"]:
+            a, b = int(np.ceil(s["start_s"] * truth["fps"])) + 2, int(s["end_s"] * truth["fps"]) - 1
+            assert b - a >= 2 * truth["fps"] and not sounding[a:b].any()
+            assert not [c for c in truth["cues"] if a <= c["frame"] < b]
+            assert not [r for r in truth["reactions"] if a + truth["lag_frames"] + 2 <= r["frame"] < b]
+            stretches += 1
+    assert stretches >= 2
+
+
 @pytest.mark.parametrize("lag", [4, 8, 12])
 def test_reactions_follow_cues_detected_in_the_wav_by_the_lag(tmp_path, lag):
     """Cue onsets from the WAV's energy and pitch; reaction onsets from the listener's head velocity; no truth.json."""
     root = tmp_path / f"lag{lag}"
-    synth.generate_dataset(synth.SynthConfig(clips=3, seed=11, lag_frames=lag, duration_s=(45.0, 50.0)), root)
+    synth.generate_dataset(synth.SynthConfig(clips=3, seed=11, lag_frames=lag, duration_s=(45.0, 50.0),
+                                             speaker="buzz"), root)
     offsets = []
     for listener_npz in sorted(root.glob("*/*/listener.npz")):
         motion = load_motion_npz(listener_npz)
@@ -124,8 +182,9 @@ def test_redraw_listener_keeps_the_speaker_and_draws_the_listener_anew(tmp_path)
     speakers, listeners = synth.identities(cfg.seed)
     index, (clip_id, split, li) = 1, synth.plan_splits(cfg)[1]
     truth = load_motion_npz(tmp_path / "d" / split / clip_id / "listener.npz").blendshapes
-    draws = synth.redraw_listener(cfg, index, synth.clip_speaker(cfg.seed, index, speakers), listeners[li], 3)
-    again = synth.redraw_listener(cfg, index, synth.clip_speaker(cfg.seed, index, speakers), listeners[li], 3)
+    speaker = synth.clip_speaker(cfg.seed, index, speakers, split)
+    draws = synth.redraw_listener(cfg, index, speaker, listeners[li], 3)
+    again = synth.redraw_listener(cfg, index, speaker, listeners[li], 3)
     assert draws.shape == (3,) + truth.shape and np.array_equal(draws, again)
     assert draws.min() >= 0.0 and draws.max() <= 1.0
     blink = constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")
