@@ -26,6 +26,7 @@ def tiny_policy(preset="robot") -> RealmPolicy:
     cfg = RealmConfig.for_preset(preset, **TINY)
     model = RealmGenerator(cfg).eval()
     torch.nn.init.normal_(model.refiner.output.weight, std=0.3)
+    torch.nn.init.normal_(model.coarse.decoder.pose_head.weight, std=0.3)  # zero at init: the history would not show
     d = cfg.motion_dim
     norm = Normalization(torch.full((cfg.audio_dim,), -8.0), torch.full((cfg.audio_dim,), 4.0), torch.full((d,), 0.2),
                          torch.full((d,), 0.1), torch.zeros(d), torch.ones(d))

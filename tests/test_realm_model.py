@@ -40,22 +40,24 @@ def test_refinement_leaves_pose_bitwise_and_seeds_change_expression_only():
     assert np.array_equal(a.expression, again.expression) and np.array_equal(a.gate, again.gate)
     # and the pose is exactly the coarse pose (the network's own output, before refinement)
     m = p.model
-    audio = torch.randn(2, 3, 8, 81)
+    audio = torch.randn(2, (1 + 3) * 8, 81)  # one window of context, then 3 windows
     history = torch.randn(2, 8, m.cfg.motion_dim)
     with torch.no_grad():
-        motion, coarse, _ = m(audio, history, torch.randn(m.noise_shape((2, 3))))
+        motion, coarse, _, _ = m(audio, history, torch.randn(m.noise_shape((2, 3))))
     d_x = m.cfg.expression_dim
     assert torch.equal(motion[..., d_x:], coarse[..., d_x:])
     assert not torch.equal(motion[..., :d_x], coarse[..., :d_x])
 
 
-def test_fusion_is_causal_in_the_speaker_memory():
-    cfg = tiny()
+@pytest.mark.parametrize("context", [0, 1, 2])
+def test_fusion_is_causal_in_the_speaker_memory(context):
+    cfg = tiny(speaker_context_windows=context)
     fusion = RealmGenerator(cfg).coarse.fusion.eval()
-    history, speaker = torch.randn(1, 8, 32), torch.randn(1, 8, 32)
+    lead = context * cfg.window  # speaker rows before the window's first frame
+    history, speaker = torch.randn(1, 8, 32), torch.randn(1, lead + 8, 32)
     for t in range(cfg.window - 1):
         changed = speaker.clone()
-        changed[:, t + 1:] += 5.0 * torch.randn_like(changed[:, t + 1:])
+        changed[:, lead + t + 1:] += 5.0 * torch.randn_like(changed[:, lead + t + 1:])
         with torch.no_grad():
             c0, c1 = fusion.context(history, speaker), fusion.context(history, changed)
             (z0, g0), (z1, g1) = fusion(history, speaker), fusion(history, changed)
@@ -63,26 +65,35 @@ def test_fusion_is_causal_in_the_speaker_memory():
         assert torch.allclose(z0[:, :t + 1], z1[:, :t + 1], atol=1e-6)
         assert torch.allclose(g0[:, :t + 1], g1[:, :t + 1], atol=1e-6)
         assert not torch.allclose(c0[:, t + 1:], c1[:, t + 1:], atol=1e-4)
+    if context:  # the window's first frames attend to the audio before the window
+        changed = speaker.clone()
+        changed[:, :lead] += 5.0 * torch.randn_like(changed[:, :lead])
+        with torch.no_grad():
+            assert not torch.allclose(fusion.context(history, speaker)[:, 0], fusion.context(history, changed)[:, 0],
+                                      atol=1e-4)
 
 
-def test_shifted_alibi_bias_and_its_switch():
-    cfg = tiny()
+@pytest.mark.parametrize("context", [0, 1])
+def test_shifted_alibi_bias_and_its_switch(context):
+    cfg = tiny(speaker_context_windows=context)
     bias = fusion_attention_bias(cfg)
+    assert bias.shape == (cfg.heads, cfg.window, (context + 1) * cfg.window)
     for h, m in enumerate(cfg.alibi_slopes):
         for i in range(cfg.window):
-            for j in range(cfg.window):
+            for jj in range(bias.shape[2]):
+                j = jj - context * cfg.window  # speaker frame relative to the window's first
                 want = float("-inf") if j > i else -m * abs((i - j) - cfg.delay_frames)
-                assert bias[h, i, j].item() == pytest.approx(want)
-    off = fusion_attention_bias(tiny(shifted_attention=False))
+                assert bias[h, i, jj].item() == pytest.approx(want)
+    off = fusion_attention_bias(tiny(shifted_attention=False, speaker_context_windows=context))
     assert torch.equal(torch.isinf(off), torch.isinf(bias)) and (off[~torch.isinf(off)] == 0).all()
-    zero_tau = fusion_attention_bias(tiny(delay_frames=0))  # tau = 0 is a distance bias, not "off"
+    zero_tau = fusion_attention_bias(tiny(delay_frames=0, speaker_context_windows=context))  # tau = 0 is a distance bias, not "off"
     assert not torch.equal(zero_tau, off)
 
 
 def test_gate_in_unit_interval_even_for_extreme_inputs():
     fusion = RealmGenerator(tiny()).coarse.fusion.eval()
     with torch.no_grad():
-        _, g = fusion(1e3 * torch.randn(4, 8, 32), 1e3 * torch.randn(4, 8, 32))
+        _, g = fusion(1e3 * torch.randn(4, 8, 32), 1e3 * torch.randn(4, 16, 32))
     assert g.shape == (4, 8) and torch.isfinite(g).all() and (g >= 0).all() and (g <= 1).all()
 
 
@@ -90,7 +101,7 @@ def test_gated_fusion_off_removes_the_gate_from_the_graph():
     m = RealmGenerator(tiny(gated_fusion=False)).eval()
     assert m.coarse.fusion.gate is None
     assert not any("gate" in name for name in m.state_dict())
-    history, speaker = torch.randn(1, 8, 32), torch.randn(1, 8, 32)
+    history, speaker = torch.randn(1, 8, 32), torch.randn(1, 16, 32)
     with torch.no_grad():
         z, g = m.coarse.fusion(history, speaker)
         c = m.coarse.fusion.context(history, speaker)
@@ -99,7 +110,7 @@ def test_gated_fusion_off_removes_the_gate_from_the_graph():
 
 
 def test_refinement_off_and_unmodulated_noise():
-    p = policy(tiny(refinement=False))
+    p = policy(tiny(refinement=False, event_sampler=False))
     assert p.model.refiner is None
     a, b = p.generate(features(), 30.0, seed=1), p.generate(features(), 30.0, seed=2)
     assert np.array_equal(a.expression, b.expression)
@@ -110,40 +121,43 @@ def test_refinement_off_and_unmodulated_noise():
     assert torch.equal(g1, g2) and torch.equal(b1, b2)  # constants, not functions of the audio
 
 
-@pytest.mark.parametrize("modulated", [True, False])
-def test_fast_refinement_matches_the_module(modulated):
-    torch.manual_seed(0)
-    g = RealmGenerator(tiny(modulated_noise=modulated)).eval()
-    r = g.refiner
-    for p in r.parameters():
-        torch.nn.init.normal_(p, std=0.3)
-    coarse, speaker, noise = torch.randn(3, 8, 55), torch.randn(3, 8, 32), torch.randn(3, 8, 16)  # traced on 2
-    with torch.no_grad():
-        fast = r.fast()
-        assert torch.allclose(fast(coarse, speaker, noise), g.refine(coarse, speaker, noise), atol=1e-5)
-        with torch.jit.optimized_execution(False):
-            assert torch.equal(fast(coarse, speaker, noise), fast._refine(coarse, speaker, noise))
-        assert torch.equal(fast(coarse, speaker, noise)[..., 52:], coarse[..., 52:])  # pose untouched, bitwise
-        r.output.bias.add_(1.0)  # a rebuilt graph after a weight change
-        assert r.fast() is not fast
-        assert torch.allclose(r.fast()(coarse, speaker, noise), g.refine(coarse, speaker, noise), atol=1e-5)
+SWITCHES = [None, "gated_fusion", "refinement", "shifted_attention", "event_sampler", "absolute_output",
+            ("decoder_queries", "learned"), ("speaker_context_windows", 0), ("speaker_context_windows", 2),
+            "modulated_noise"]
 
 
-@pytest.mark.parametrize("switch", [None, "gated_fusion", "refinement"])
-def test_fast_generator_matches_the_modules(switch):
-    cfg = tiny(**({switch: False} if switch else {}))
+@pytest.mark.parametrize("switch", SWITCHES)
+def test_fast_generator_is_the_modules_traced(switch):
+    """The fast path computes what the modules compute, window after window, to float rounding, for every
+    switch: it is derived from them, so there is no second copy of the network to keep in step."""
+    name, value = (switch, False) if isinstance(switch, str) else (switch or (None, None))
+    cfg = tiny(**({name: value} if name else {}))
     torch.manual_seed(0)
     g = RealmGenerator(cfg).eval()
-    for p in g.parameters():
+    for p in g.parameters():  # zero-initialised heads and biases would hide differences
         torch.nn.init.normal_(p, std=0.3)
-    audio, history = torch.randn(3, 8, cfg.audio_dim), torch.randn(8, cfg.motion_dim)
-    noise = None if g.refiner is None else torch.randn(3, 8, cfg.refine_channels)
+    k = 3  # windows (the graphs were traced on 2)
+    audio = torch.randn(cfg.context_frames - cfg.window + k * cfg.window, cfg.audio_dim)
+    history = torch.randn(8, cfg.motion_dim)
+    noise = None if g.refiner is None else torch.randn(k, 8, cfg.refine_channels)
     with torch.no_grad():
-        motion, gate, last = g.fast()(audio, history, noise)
-        ref, coarse, ref_gate = g(audio[None], history[None], None if noise is None else noise[None])
+        motion, gate, hazards, last = g.fast()(audio, history, noise)
+        ref, coarse, ref_gate, ref_hazards = g(audio[None], history[None], None if noise is None else noise[None])
         assert torch.allclose(motion, ref[0], atol=1e-5) and torch.allclose(last, coarse[0, -1], atol=1e-5)
-        assert (gate is None) == (ref_gate is None) and (gate is None or torch.allclose(gate, ref_gate[0], atol=1e-6))
-    assert g.fast() is g.fast()
+        for fast_out, module_out in ((gate, ref_gate), (hazards, ref_hazards)):
+            assert (fast_out is None) == (module_out is None)
+            assert fast_out is None or torch.allclose(fast_out, module_out[0], atol=1e-5)
+        if g.refiner is not None:
+            assert torch.equal(motion[..., cfg.expression_dim:], coarse[0, ..., cfg.expression_dim:])
+    fast = g.fast()
+    assert g.fast() is fast  # cached while the weights stay
+    with torch.no_grad():
+        g.coarse.decoder.pose_head.bias.add_(1.0)
+    assert g.fast() is not fast
+    with torch.no_grad():
+        assert torch.allclose(g.fast()(audio, history, noise)[0], g(audio[None], history[None],
+                                                                    None if noise is None else noise[None])[0][0],
+                              atol=1e-5)
 
 
 def test_vico_size_within_3_percent_of_paper_and_macs_match_flop_counter():
@@ -154,7 +168,7 @@ def test_vico_size_within_3_percent_of_paper_and_macs_match_flop_counter():
     # cross-check the Linear / Conv1d part against torch's counter (which skips the LSTM)
     cfg = tiny()
     m = RealmGenerator(cfg).eval()
-    audio, history = torch.randn(1, 1, 8, 81), torch.randn(1, 8, cfg.motion_dim)
+    audio, history = torch.randn(1, cfg.context_frames, 81), torch.randn(1, 8, cfg.motion_dim)
     macs = forward_macs(m, lambda: m(audio, history))
     dense = sum(v for k, v in macs.items() if isinstance(m.get_submodule(k), (torch.nn.Linear, torch.nn.Conv1d)))
     lstm_macs = macs["coarse.decoder.lstm"]
@@ -178,41 +192,3 @@ def test_model_info_refuses_bad_configs_in_one_line(tmp_path, capsys):
         assert err.count("\n") == 0 and name in err, err
     (tmp_path / "run.json").write_text('{"train": {}, "model": {"decoder_ff": 64}}')  # a run's config.json
     assert cli.main(["model-info", "--preset", "robot", "--config", str(tmp_path / "run.json")]) == 0
-
-
-@pytest.mark.parametrize("switch", [None, "gated_fusion", "shifted_attention"])
-def test_fast_rollout_matches_the_modules_window_after_window(switch):
-    cfg = tiny(**({switch: False} if switch else {}))
-    torch.manual_seed(0)
-    coarse = RealmGenerator(cfg).coarse.eval()
-    for p in coarse.parameters():  # zero-initialised heads and biases would hide differences
-        torch.nn.init.normal_(p, std=0.3)
-    audio, history = torch.randn(3, 8, cfg.audio_dim), torch.randn(8, cfg.motion_dim)  # 3 windows (traced on 2)
-    with torch.no_grad():
-        fast = coarse.fast_rollout()
-        motion, gate, speaker = fast(audio, history)
-        assert torch.allclose(speaker, coarse.speaker(audio), atol=1e-5)
-        assert torch.allclose(fast.encode_speaker(audio), speaker, atol=1e-5)
-        hist = history[None]
-        for k in range(3):
-            hist, g = coarse.step(speaker[k:k + 1], hist)
-            assert torch.allclose(motion[k], hist[0], atol=1e-5)
-            assert (g is None and gate is None) or torch.allclose(gate[k], g[0], atol=1e-6)
-        # the traced graphs compute exactly what the eager code they were traced from computes
-        window = [m[1] for m in fast._fusion_memory(speaker)]
-        with torch.jit.optimized_execution(False):
-            for traced, eager in zip(fast.step(*window, history), fast._step(*window, history)):
-                assert torch.equal(traced, eager)
-            assert all(torch.equal(a, b) for a, b in zip(fast.encode(audio), fast._encode(audio)))
-    # the cached rollout and its traced graphs follow the weights
-    assert coarse.fast_rollout() is fast
-    with torch.no_grad():
-        coarse.decoder.pose_head.bias.add_(1.0)
-        moved = coarse.fast_rollout()(audio[:1], history)[0]
-    assert torch.allclose(moved[0, :, cfg.expression_dim:], motion[0, :, cfg.expression_dim:] + 1, atol=1e-5)
-    coarse.load_state_dict(RealmGenerator(cfg).coarse.state_dict())
-    with torch.no_grad():
-        assert coarse.fast_rollout() is not fast
-        motion, _, speaker = coarse.fast_rollout()(audio, history)
-        assert torch.allclose(speaker, coarse.speaker(audio), atol=1e-5)
-        assert torch.allclose(motion[0], coarse.step(speaker[:1], history[None])[0][0], atol=1e-5)

@@ -75,7 +75,7 @@ def test_stage_two_input_is_the_frozen_coarse_rollout_of_each_segment():
     trainer = Trainer(toy_dataset(), config, progress=False)
     trainer.run(stop_after=1)
     frozen = trainer._freeze_coarse()
-    audio, motion, _ = trainer.train_data.tensors
+    audio, motion, _, _ = trainer.train_data.tensors
     trainer.model.coarse.eval()
     with torch.no_grad():
         for i in (0, len(audio) - 1):
@@ -107,7 +107,8 @@ def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
         rows = list(csv.DictReader(f))
     assert [r["stage"] for r in rows] == ["1", "1", "2"]
     def l1_loss(row):  # the stage-I loss if its fit term is the L1 at weight 1
-        return float(row["train_l1"]) + float(row["train_velocity"]) + 5.0 * float(row["train_boundary"])
+        return (float(row["train_l1"]) + float(row["train_velocity"]) + 5.0 * float(row["train_boundary"])
+                + float(row["train_event"] or 0))  # the event hazards' cross-entropy, weight 1
     assert float(rows[1]["train_loss"]) == pytest.approx(l1_loss(rows[1]), rel=1e-4)  # the fine-tuning epoch
     assert float(rows[0]["train_loss"]) != pytest.approx(l1_loss(rows[0]), rel=1e-2)  # squared error x10
 

@@ -15,7 +15,7 @@ import torch
 
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
-from policies.realm.model import RealmConfig, RealmGenerator
+from policies.realm.model import PAPER_CODE_CHOICES, RealmConfig, RealmGenerator
 
 FORMAT = "realm-sim/realm"
 VERSION = 1
@@ -91,7 +91,7 @@ def load_generator(path: str | os.PathLike) -> tuple[RealmGenerator, Normalizati
     """(model in eval mode, normalisation, the checkpoint dict) from a checkpoint file."""
     data = read_checkpoint(path)
     try:
-        cfg = RealmConfig.from_dict(data["config"])
+        cfg = RealmConfig.from_dict({**PAPER_CODE_CHOICES, **data["config"]})  # older files: the paper code's
         model = RealmGenerator(cfg)
         model.load_state_dict(data["generator"])
         norm = Normalization.from_dict(data["norm"])

@@ -1,12 +1,14 @@
 """REALM inference: window-by-window rollout on a whole clip, and a streaming generator.
 
 Rollout: the clip's T frames are cut into windows of W; window k is generated from the speaker
-features of frames kW .. kW+W-1 and the W coarse frames before it (its own previous output; for
-the first window, the given history, its last frame repeated when shorter than W, or the neutral
-face). The coarse trajectory is what feeds back (the coarse pathway is trained on exactly that in
+features of frames (k-P)W .. kW+W-1 (P = `speaker_context_windows`; before the clip, its first
+frame repeated) and the W coarse frames before it (its own previous output; for the first window,
+the given history, its last frame repeated when shorter than W, or the neutral face). The coarse trajectory is what feeds back (the coarse pathway is trained on exactly that in
 stage I); the refinement adds each window's stochastic expression residual and never feeds back.
-The noise of window k is the k-th draw of a generator seeded with `seed`, so the same seed gives
-the same output in batch and in streaming mode. A tail shorter than W is generated from features
+The noise of window k is the k-th draw of a generator seeded with `seed`, and with the event
+sampler blinks and gaze shifts are drawn frame after frame from the decoder's hazards by an
+`events.EventSampler` seeded with `seed` too, so the same seed gives the same output in batch and in
+streaming mode. A tail shorter than W is generated from features
 padded with the last frame and cut; a clip shorter than one window is refused.
 """
 
@@ -24,6 +26,7 @@ from realm_sim.motion import FaceMotion
 from policies import register_policy
 from policies.base import Policy
 from policies.realm.checkpoint import Normalization, generator_payload, load_generator, save_checkpoint
+from policies.realm.events import EventSampler
 from policies.realm.model import RealmGenerator
 
 DEFAULT_CHECKPOINT = constants.ASSETS_DIR / "realm_robot.pt"
@@ -39,16 +42,16 @@ def window_noise(model: RealmGenerator, windows: int, seed: int) -> torch.Tensor
 
 
 @torch.inference_mode()
-def rollout(model: RealmGenerator, audio: torch.Tensor, history: torch.Tensor,
-            noise: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
-    """Normalised audio (K*W x F) and history (W x d_m) -> motion, gate and coarse history, batch 1.
+def rollout(model: RealmGenerator, audio: torch.Tensor, history: torch.Tensor, noise: torch.Tensor | None):
+    """Normalised audio ((P+K)W x F: P windows of context, then K windows) and history (W x d_m) -> motion,
+    gate, event-hazard logits and coarse history, batch 1.
 
-    Returns motion K*W x d_m, gate K*W (or None) and the last W coarse frames (the next history).
+    Returns motion K*W x d_m, gate K*W (or None), hazard logits K*W x N_EVENTS (or None) and the last W
+    coarse frames (the next history).
     """
-    w = model.cfg.window
-    k = audio.shape[0] // w
-    motion, gate, history = model.fast()(audio.view(k, w, -1), history, noise)
-    return motion.view(k * w, -1), None if gate is None else gate.view(-1), history
+    motion, gate, hazards, history = model.fast()(audio, history, noise)
+    flat = lambda x: None if x is None else x.reshape(-1, *x.shape[2:])  # noqa: E731
+    return flat(motion), flat(gate), flat(hazards), history
 
 
 @register_policy("realm")
@@ -124,7 +127,7 @@ class RealmPolicy(Policy):
         return self.norm.motion(torch.as_tensor(frames, dtype=torch.float32))
 
     def audio_tensor(self, speaker_features: np.ndarray) -> tuple[torch.Tensor, int]:
-        """Normalised features padded to whole windows (K*W x F) and the frame count T."""
+        """Normalised features padded to whole windows (K*W x F, the last frame repeated) and the frame count T."""
         cfg = self.cfg
         a = np.asarray(speaker_features, dtype=np.float32)
         if a.ndim != 2 or a.shape[1] != cfg.audio_dim:
@@ -140,11 +143,18 @@ class RealmPolicy(Policy):
         a = np.concatenate([a, np.repeat(a[-1:], k * cfg.window - t, axis=0)])
         return self.norm.audio(torch.from_numpy(a)), t
 
-    def to_motion(self, motion: torch.Tensor, gate: torch.Tensor | None) -> FaceMotion:
-        """Data units: robot blendshapes clipped to their defined range [0, 1]."""
+    def lead(self, audio: torch.Tensor) -> torch.Tensor:
+        """Audio (K*W x F) with the P context windows before the first: its first frame repeated."""
+        return torch.cat([audio[:1].expand(self.cfg.speaker_context_windows * self.cfg.window, -1), audio])
+
+    def to_motion(self, motion: torch.Tensor, gate: torch.Tensor | None, events: np.ndarray | None = None) -> FaceMotion:
+        """Data units, plus the sampled events' contributions (T x d_x, data units) when given; robot
+        blendshapes clipped to their defined range [0, 1]."""
         m = self.norm.motion_units(motion).double().numpy()
         d_x = self.cfg.expression_dim
         x, r = m[:, :d_x], m[:, d_x:]
+        if events is not None:
+            x = x + events
         if self.preset == "robot":
             x = np.clip(x, 0.0, 1.0)
         if not (np.isfinite(x).all() and np.isfinite(r).all()):
@@ -159,8 +169,9 @@ class RealmPolicy(Policy):
         audio, t = self.audio_tensor(speaker_features)
         hist = self.history_tensor(history)
         noise = window_noise(self.model, audio.shape[0] // self.cfg.window, seed)
-        motion, gate, _ = rollout(self.model, audio, hist, noise)
-        return self.to_motion(motion[:t], None if gate is None else gate[:t])
+        motion, gate, hazards, _ = rollout(self.model, self.lead(audio), hist, noise)
+        events = None if hazards is None else EventSampler(self.model.events, seed)(hazards.numpy())
+        return self.to_motion(motion[:t], None if gate is None else gate[:t], None if events is None else events[:t])
 
 
 class RealmStream:
@@ -185,6 +196,8 @@ class RealmStream:
         self.w = policy.cfg.window
         self.history = policy.history_tensor(history)
         self.gen = torch.Generator().manual_seed(int(seed))
+        self.events = None if policy.model.events is None else EventSampler(policy.model.events, seed)
+        self.context: torch.Tensor | None = None  # the normalised features of the P windows before the next
         ratio = Fraction(self.sr) / Fraction(policy.fps).limit_denominator(10**6)  # samples per frame
         self.period = ratio.denominator  # frames between sample-aligned frame boundaries
         self.samples_per_period = int(ratio * self.period)
@@ -204,15 +217,19 @@ class RealmStream:
     def _window(self) -> FaceMotion:
         k0 = self.windows_done * self.w
         audio, _ = self.policy.audio_tensor(self._features(k0, k0 + self.w))
+        if self.context is None:
+            self.context = self.policy.lead(audio)[:-self.w]
+        context = torch.cat([self.context, audio])
+        self.context = context[self.w:]
         shape = (self.policy.cfg.window, self.policy.cfg.refine_channels)
         noise = torch.randn(shape, generator=self.gen)[None] if self.policy.model.refiner is not None else None
-        motion, gate, self.history = rollout(self.policy.model, audio, self.history, noise)
+        motion, gate, hazards, self.history = rollout(self.policy.model, context, self.history, noise)
         self.windows_done += 1
         # keep audio from the last sample-aligned boundary at least one frame before the next window
         keep = max(0, ((k0 + self.w - 1) // self.period) * self.period)
         drop = (keep - self.buffer_frame) // self.period * self.samples_per_period
         self.buffer, self.buffer_frame = self.buffer[drop:], keep
-        return self.policy.to_motion(motion, gate)
+        return self.policy.to_motion(motion, gate, None if hazards is None else self.events(hazards.numpy()))
 
     def push(self, samples: np.ndarray) -> FaceMotion | None:
         """Add audio (mono float samples); return the frames now due (None when there are none)."""

@@ -76,7 +76,7 @@ def model_size(cfg: RealmConfig) -> dict:
     torch.manual_seed(0)
     model = RealmGenerator(cfg).eval()
     disc = Discriminator(cfg)
-    audio = torch.randn(1, 1, cfg.window, cfg.audio_dim)
+    audio = torch.randn(1, cfg.context_frames, cfg.audio_dim)  # one window and its context
     history = torch.randn(1, cfg.window, cfg.motion_dim)
     macs = forward_macs(model, lambda: model(audio, history))
     rows = defaultdict(lambda: {"parameters": 0, "macs": 0})

@@ -4,8 +4,11 @@ Stage I may fit with the squared error instead of L1 and then be fine-tuned with
 `l1_finetune_epochs` more epochs (a fresh AdamW and schedule at `finetune_lr`) before stage II.
 
 Samples are segments of W history frames followed by K windows of W target frames, cut from
-the training clips; each is rolled out window by window on the model's own coarse output, as at
-inference. Losses are computed in data units with the paper's definitions (sums over dimensions,
+the training clips, with the speaker audio from P windows before the first target window (P =
+`speaker_context_windows`); each is rolled out window by window on the model's own coarse output, as
+at inference, from the true history, its last frame repeated, or the neutral face. With the event
+sampler the targets are the motion without its blinks and gaze fixations (`events.py`), and the
+decoder's event hazards are fitted to the events' onsets (binary cross-entropy, `lambda_event`). Losses are computed in data units with the paper's definitions (sums over dimensions,
 means over frames). Under `torchrun --nproc-per-node N` each process trains on its shard
 (DistributedSampler) with DDP (gloo on CPU, NCCL on GPU); rank 0 validates and writes files.
 The RNG is reseeded at every epoch from (seed, epoch, rank), so a checkpoint written at the end
@@ -25,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
+import torch.nn.functional as F
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, TensorDataset
 from torch.utils.data.distributed import DistributedSampler
@@ -34,10 +38,10 @@ from realm_sim import metrics
 from realm_sim.atomic import atomic_path, make_parent
 from realm_sim.errors import InputError
 from policies.realm.checkpoint import (Normalization, generator_payload, read_checkpoint, save_checkpoint)
-from policies.realm.model import Discriminator, RealmConfig, RealmGenerator, check_fits_in_memory
+from policies.realm.model import Discriminator, RealmConfig, RealmGenerator, check_fits_in_memory, context_windows
 
 LOG_COLUMNS = ("epoch", "stage", "lr", "seconds", "train_loss", "train_l1", "train_velocity", "train_boundary",
-               "train_adversarial", "train_discriminator", "val_l1_exp", "val_l1_pose", "val_fd_dfm_exp",
+               "train_event", "train_adversarial", "train_discriminator", "val_l1_exp", "val_l1_pose", "val_fd_dfm_exp",
                "val_var_exp", "gt_var_exp")
 
 
@@ -64,6 +68,8 @@ class TrainConfig:
     lambda_adversarial: float = 0.5
     spectral_norm: bool = False  # spectrally normalise the discriminator's convolutions
     seed_history_prob: float = 0.5  # history = its last frame repeated, as at a clip's start
+    neutral_history_prob: float = 0.0  # history = the neutral face (blendshapes 0, head straight), as `generate`
+    lambda_event: float = 1.0  # weight of the event hazards' binary cross-entropy (event sampler only)
     val_fraction: float = 0.1  # of train clips, when the data set has no "val" split
     seed: int = 0
 
@@ -96,18 +102,25 @@ class TrainConfig:
                 raise InputError(f"training config: {f.name} must be {bound}, got {value!r}")
 
 
-_FRACTIONS = ("warmup_fraction", "seed_history_prob", "val_fraction")
+_FRACTIONS = ("warmup_fraction", "seed_history_prob", "neutral_history_prob", "val_fraction")
 _LEAST = {"segment_windows": 1, "stride_frames": 1, "batch_size": 1, "stage1_epochs": 0, "stage2_epochs": 0,
           "l1_finetune_epochs": 0, "stage1_lr": 0, "stage2_lr": 0, "finetune_lr": 0, "warmup_fraction": 0,
           "weight_decay": 0, "lambda_reconstruction": 0, "lambda_velocity": 0, "lambda_boundary": 0,
-          "lambda_adversarial": 0, "seed_history_prob": 0, "val_fraction": 0, "seed": 0}
+          "lambda_adversarial": 0, "seed_history_prob": 0, "neutral_history_prob": 0, "lambda_event": 0,
+          "val_fraction": 0, "seed": 0}
 
 
 # -- data ------------------------------------------------------------------------------------
-def clip_arrays(clip) -> tuple[np.ndarray, np.ndarray]:
+def clip_arrays(clip, events=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Speaker features T x F, listener motion T x d_m (without its events when `events` is given) and the
+    events' onsets T x N_EVENTS (T x 0 without)."""
     m = clip.listener_motion
+    x = np.asarray(m.expression, np.float64)
+    onsets = np.zeros((len(x), 0), np.float32)
+    if events is not None:
+        x, onsets = events.decompose(x, m.fps)
     return (np.asarray(clip.speaker_features, np.float32),
-            np.concatenate([np.asarray(m.expression), np.asarray(m.pose)], axis=1).astype(np.float32))
+            np.concatenate([x, np.asarray(m.pose)], axis=1).astype(np.float32), onsets)
 
 
 def split_clips(dataset, val_fraction: float):
@@ -119,33 +132,38 @@ def split_clips(dataset, val_fraction: float):
     return train[:len(train) - n_val], train[len(train) - n_val:]
 
 
-def fit_normalization(clips) -> Normalization:
-    audio = np.concatenate([clip_arrays(c)[0] for c in clips]).astype(np.float64)
-    motion = np.concatenate([clip_arrays(c)[1] for c in clips]).astype(np.float64)
+def fit_normalization(arrays) -> Normalization:
+    """Per-feature statistics of (audio, motion, onsets) clip arrays."""
+    audio = np.concatenate([a for a, _, _ in arrays]).astype(np.float64)
+    motion = np.concatenate([m for _, m, _ in arrays]).astype(np.float64)
     t = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
     return Normalization(t(audio.mean(0)), t(np.maximum(audio.std(0), 1e-3)), t(motion.mean(0)),
                          t(np.maximum(motion.std(0), 1e-3)), t(motion.min(0)), t(motion.max(0)))
 
 
-def segments(clips, window: int, k: int, stride: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Audio N x (K W) x F of the target frames, motion N x (W + K W) x d_m (history then targets)."""
+def segments(arrays, window: int, k: int, stride: int, context_windows: int = 0):
+    """Audio N x (P+K)W x F (P = `context_windows` windows before the first target window, the clip's
+    first frame repeated before its start), motion N x (W + K W) x d_m (history then targets) and
+    onsets N x K W x N_EVENTS of the target frames, from (audio, motion, onsets) clip arrays."""
     length = window * (k + 1)
-    audio, motion = [], []
-    for clip in clips:
-        a, m = clip_arrays(clip)
+    lead = context_windows * window
+    audio, motion, onsets = [], [], []
+    for a, m, o in arrays:
+        a = np.concatenate([np.repeat(a[:1], lead, axis=0), a])
         for s in range(0, len(m) - length + 1, stride):
-            audio.append(a[s + window:s + length])
+            audio.append(a[s + window:s + length + lead])
             motion.append(m[s:s + length])
+            onsets.append(o[s + window:s + length])
     if not audio:
         raise InputError(f"no clip is long enough for a training segment of {length} frames (a window of history "
                          f"and segment_windows = {k} windows of {window}); use longer clips, or lower segment_windows "
                          f"or the model's window in the training config")
-    return torch.from_numpy(np.stack(audio)), torch.from_numpy(np.stack(motion))
+    return torch.from_numpy(np.stack(audio)), torch.from_numpy(np.stack(motion)), torch.from_numpy(np.stack(onsets))
 
 
 def check_clips(clips, cfg: RealmConfig) -> None:
     for clip in clips:
-        a, m = clip_arrays(clip)
+        a, m, _ = clip_arrays(clip)
         if a.shape[1] != cfg.audio_dim or m.shape[1] != cfg.motion_dim or len(a) != len(m):
             raise InputError(f"clip {clip.clip_id}: speaker features {a.shape} / motion {m.shape} do not match "
                              f"the model ({cfg.audio_dim}-d audio, {cfg.motion_dim}-d motion, same T)")
@@ -202,7 +220,7 @@ class Trainer:
         train, val = split_clips(dataset, config.val_fraction)
         if not train:
             raise InputError("the data set has no training clips")
-        first = clip_arrays(train[0])
+        first = clip_arrays(train[0])[:2]
         self.names = list(train[0].listener_motion.names)
         d_x = train[0].listener_motion.expression.shape[1]
         try:
@@ -214,13 +232,18 @@ class Trainer:
         check_clips(train + list(val), cfg)
         self.cfg = cfg
         self.total = config.stage1_epochs + config.l1_finetune_epochs + (config.stage2_epochs if cfg.refinement else 0)
-        self.norm = fit_normalization(train).to(self.device)
-        w, k = cfg.window, config.segment_windows
-        audio, motion = segments(train, w, k, config.stride_frames)
-        self.train_data = TensorDataset(audio, motion, torch.arange(len(audio)))
-        self.val_data = segments(val, w, k, config.stride_frames) if val else None
         torch.manual_seed(config.seed)
-        self.model = RealmGenerator(cfg).to(self.device)
+        self.model = RealmGenerator(cfg)
+        if self.model.events is not None:
+            self.model.events.fit([c.listener_motion.expression for c in train], self.fps)
+        self.model = self.model.to(self.device)
+        arrays = [clip_arrays(c, self.model.events) for c in train]
+        self.norm = fit_normalization(arrays).to(self.device)
+        w, k, p = cfg.window, config.segment_windows, cfg.speaker_context_windows
+        audio, motion, onsets = segments(arrays, w, k, config.stride_frames, p)
+        self.train_data = TensorDataset(audio, motion, onsets, torch.arange(len(audio)))
+        self.val_data = segments([clip_arrays(c, self.model.events) for c in val], w, k, config.stride_frames,
+                                 p) if val else None
         self.disc = Discriminator(cfg, config.spectral_norm).to(self.device) if cfg.refinement else None
         self.frozen_coarse: torch.Tensor | None = None  # stage II's coarse expression per segment (`_freeze_coarse`)
         self.epoch, self.phase = 0, 0  # phase: 0 stage I, 1 its L1 fine-tuning, 2 stage II
@@ -329,10 +352,11 @@ class Trainer:
 
     # one epoch ---------------------------------------------------------------------------------
     def _batch_inputs(self, audio: torch.Tensor, motion: torch.Tensor, train: bool):
-        """Normalised audio B x K x W x F and history B x W x d_m, targets and the frame before them in data
-        units, and which samples' history is their last frame repeated (B, bool)."""
-        w, k = self.cfg.window, self.config.segment_windows
-        audio = self.norm.audio(audio.to(self.device)).reshape(audio.shape[0], k, w, -1)
+        """Normalised audio B x (P+K)W x F and history B x W x d_m, targets and the frame before them in data
+        units, and which samples' history is their last frame repeated (B, bool). A share of the histories
+        (`neutral_history_prob`) is the neutral face, as `generate` starts without a history."""
+        w = self.cfg.window
+        audio = self.norm.audio(audio.to(self.device))
         motion = motion.to(self.device)
         history = self.norm.motion(motion[:, :w])
         seeded = torch.full((len(history),), not train, device=self.device)
@@ -340,7 +364,15 @@ class Trainer:
             seeded = torch.rand(len(history), device=self.device) < self.config.seed_history_prob
         # validation rolls out from one frame, as `generate` does from a clip's first frame
         history = torch.where(seeded[:, None, None], history[:, -1:].expand_as(history), history)
+        if train and self.config.neutral_history_prob > 0:
+            neutral = torch.rand(len(history), device=self.device) < self.config.neutral_history_prob
+            history = torch.where(neutral[:, None, None], self.norm.motion(torch.zeros_like(motion[:, :1])), history)
         return audio, history, motion[:, w:], motion[:, w - 1:w], seeded
+
+    def _current_speaker(self, audio: torch.Tensor) -> torch.Tensor:
+        """E_A of each window's own frames, (B K) x W x D, from audio B x (P+K)W x F."""
+        windows = context_windows(audio, self.cfg)
+        return self.model.coarse.speaker(windows.flatten(0, 1))[:, -self.cfg.window:]
 
     @torch.no_grad()
     def _freeze_coarse(self) -> torch.Tensor:
@@ -348,7 +380,7 @@ class Trainer:
         training segment from the full history ([0]) and from the last history frame repeated ([1]),
         2 x N x K x W x d_x on the CPU (smaller than the segments' audio and motion already held)."""
         self.model.coarse.eval()
-        audio_all, motion_all, _ = self.train_data.tensors
+        audio_all, motion_all, _, _ = self.train_data.tensors
         w, d_x = self.cfg.window, self.cfg.expression_dim
         full, repeated = [], []
         for i in range(0, len(audio_all), 256):
@@ -381,11 +413,11 @@ class Trainer:
             net, disc = ddp(self.model.refiner), ddp(self.disc)
         bar = tqdm(loader, desc=f"epoch {self.epoch + 1}/{self.total} (stage {self.stage})", leave=False,
                    disable=not self.progress or self.rank != 0)
-        for audio, motion, index in bar:
+        for audio, motion, onsets, index in bar:
             audio, history, target, last, seeded = self._batch_inputs(audio, motion, train=True)
             b = audio.shape[0]
             if self.stage == 1:
-                coarse, _, _ = net(audio, history)
+                coarse, _, _, hazards = net(audio, history)
                 pred = self.norm.motion_units(coarse.reshape(b, -1, cfg.motion_dim))
                 rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
                 finetune = self.phase == 1  # the paper's L1 at weight 1
@@ -393,10 +425,15 @@ class Trainer:
                 weight = 1.0 if finetune else c.lambda_reconstruction
                 loss = weight * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
                 terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
+                if hazards is not None:
+                    event = F.binary_cross_entropy_with_logits(hazards.reshape(b, -1, hazards.shape[-1]),
+                                                               onsets.to(self.device))
+                    loss = loss + c.lambda_event * event
+                    terms["train_event"] = event.item()
             else:
                 with torch.no_grad():
                     coarse = self.frozen_coarse[seeded.long().cpu(), index].to(self.device)
-                    speaker = self.model.coarse.speaker(audio.flatten(0, 1))
+                    speaker = self._current_speaker(audio)
                 w = cfg.window
                 noise = torch.randn(b * c.segment_windows, w, cfg.refine_channels, device=self.device)
                 delta = net(coarse.reshape(-1, w, d_x), speaker, noise)
@@ -440,14 +477,14 @@ class Trainer:
         if self.val_data is None:
             return {}
         self.model.eval()
-        audio, motion = self.val_data
+        audio, motion, _ = self.val_data
         preds = []
         gen = torch.Generator().manual_seed(self.config.seed)
         for i in range(0, len(audio), 256):
-            a, h, target, _, _ = self._batch_inputs(audio[i:i + 256], motion[i:i + 256], train=False)
-            noise = torch.randn(self.model.noise_shape((a.shape[0], a.shape[1])), generator=gen).to(self.device) \
+            a, h, _, _, _ = self._batch_inputs(audio[i:i + 256], motion[i:i + 256], train=False)
+            noise = torch.randn(self.model.noise_shape((a.shape[0], self.config.segment_windows)), generator=gen).to(self.device) \
                 if self.model.refiner is not None else None
-            out, _, _ = self.model(a, h, noise)
+            out = self.model(a, h, noise)[0]
             preds.append(self.norm.motion_units(out.reshape(a.shape[0], -1, self.cfg.motion_dim)).cpu())
         pred = torch.cat(preds).double().numpy()
         if not np.isfinite(pred).all():

@@ -108,7 +108,7 @@ def bench_model(policy, features: np.ndarray, fps: float, batch: int, repeats: i
         noise = window_noise(policy.model, audio.shape[0] // policy.cfg.window, 0)
         with torch.inference_mode():
             from policies.realm.inference import rollout
-            motion, _, _ = rollout(model, audio.to(device), hist, None if noise is None else noise.to(device))
+            motion = rollout(model, policy.lead(audio).to(device), hist, None if noise is None else noise.to(device))[0]
         if device == "cuda":
             torch.cuda.synchronize()
         return motion
@@ -122,12 +122,12 @@ def bench_model(policy, features: np.ndarray, fps: float, batch: int, repeats: i
     audio, _ = policy.audio_tensor(features)
     w = policy.cfg.window
     k = audio.shape[0] // w
-    audio_b = audio.reshape(1, k, w, -1).expand(batch, -1, -1, -1).contiguous().to(device)
+    audio_b = policy.lead(audio)[None].expand(batch, -1, -1).contiguous().to(device)
     hist_b = policy.history_tensor(None).to(device)[None].expand(batch, -1, -1).contiguous()
 
     def batched():
         with torch.inference_mode():
-            coarse, _, speaker = model.coarse(audio_b, hist_b)
+            coarse, _, speaker, _ = model.coarse(audio_b, hist_b)
             noise = None
             if model.refiner is not None:
                 noise = torch.randn(batch, k, w, policy.cfg.refine_channels, device=device)
