@@ -139,6 +139,7 @@ class DemoResult:
     summary: dict
     stages: Stages
     files: dict[str, Path]
+    listening: dict  # what the listener did: nods after pauses, blinks per minute (`evaluation`)
 
 
 def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "runs/demo", *,
@@ -238,8 +239,10 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     for name, file in (("motion", MOTION_FILE), ("commands", COMMANDS_FILE), ("tracking", TRACKING_FILE),
                        ("summary", SUMMARY_FILE), ("timings", TIMINGS_FILE)):
         files[name] = out / file
+    from realm_sim.evaluation import blinks_per_minute, nods_after_pauses
+    listening = {"nods": nods_after_pauses(motion, samples, sample_rate), "blinks_per_minute": blinks_per_minute(motion)}
     return DemoResult(out=out, frames=motion.frames, duration_s=motion.frames / fps, summary=summary,
-                      stages=stages, files=files)
+                      stages=stages, files=files, listening=listening)
 
 
 @contextmanager
@@ -281,6 +284,13 @@ def format_summary(result: DemoResult) -> str:
                  f"{rmse[worst]:.4f}; overshoots {s['overshoots']}")
     lines.append(f"violations: {s['limit_violations']} range, {s['rate_violations']} rate "
                  "(counted from commands.npz read back)")
+    saturated = {name: c["saturated_fraction"] for name, c in channels.items()}
+    most = max(saturated, key=saturated.get)
+    nods = result.listening["nods"]
+    lines.append(f"listening: {nods['nods']} nods after {nods['pauses']} pauses, "
+                 f"{result.listening['blinks_per_minute']:.1f} blinks per minute; saturated "
+                 f"{100 * np.mean(list(saturated.values())):.1f}% of frames (mean over channels), "
+                 f"most {most} {100 * saturated[most]:.1f}%")
     lines.append("wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.seconds.items())
                  + f"; total {result.stages.total_s:.1f} s")
     return "\n".join(lines)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from realm_sim import detectors, metrics
+from realm_sim import constants, detectors, metrics
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, load_motion_npz
@@ -32,6 +32,7 @@ class PairedSet:
     pred: list[FaceMotion]
     gt: list[FaceMotion]
     speaker: list[FaceMotion] | None = None
+    truths: list[dict] | None = None  # the synthetic benchmark's truth.json per clip (cues)
 
 
 def load_folder(folder: str | os.PathLike) -> dict[str, FaceMotion]:
@@ -94,7 +95,9 @@ def pair_dataset(root: str | os.PathLike, split: str, pred_dir: str | os.PathLik
     names = [c.clip_id for c in clips]
     pred = load_folder(pred_dir)
     check_pairs(names, pred, gt, pred_dir)
-    return PairedSet(names, [pred[n] for n in names], [gt[n] for n in names], [c.speaker_motion for c in clips])
+    truths = [c.truth for c in clips] if all(c.truth is not None for c in clips) else None
+    return PairedSet(names, [pred[n] for n in names], [gt[n] for n in names], [c.speaker_motion for c in clips],
+                     truths)
 
 
 def evaluate(paired: PairedSet) -> dict:
@@ -103,9 +106,86 @@ def evaluate(paired: PairedSet) -> dict:
               "fps": paired.gt[0].fps,
               "metrics": metrics.motion_metrics(paired.pred, paired.gt, paired.speaker),
               "table_scale": {f"{m}.{b}": s for (m, b), s in metrics.TABLE_SCALE.items()}}
-    report["blinks"] = blink_report(paired) if all(m.is_robot_preset for m in paired.gt) else None
+    robot = all(m.is_robot_preset for m in paired.gt)
+    report["blinks"] = blink_report(paired) if robot else None
     report["gate"] = gate_report(paired) if all(m.gate is not None for m in paired.pred) else None
+    report["reaction_response"] = reaction_response(paired) if robot and paired.truths is not None else None
+    report["drift"] = drift_report(paired.pred) if robot else None
     return _json_safe(report)
+
+
+# Each reaction type: (the cues that can trigger it, its channel as (block, column), the sign of its rise).
+REACTIONS = {"nod": (("pause_onset", "emphasis"), ("head", 0), -1.0),
+             "brow_raise": (("emphasis",), ("blendshapes", constants.ARKIT_BLENDSHAPES.index("browInnerUp")), 1.0),
+             "smile": (("laughter",), ("blendshapes", constants.ARKIT_BLENDSHAPES.index("mouthSmileLeft")), 1.0)}
+RESPONSE_FRAMES = 20  # a cue's response: the largest rise within this many frames after it
+RANDOM_FRAMES_PER_CLIP = 200
+
+
+def _rises(x: np.ndarray, frames: np.ndarray, sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame c: the largest rise sign * (x[c + k] - x[c - 1]), k < RESPONSE_FRAMES, and the whole course."""
+    course = np.stack([sign * (x[frames + k] - x[frames - 1]) for k in range(RESPONSE_FRAMES)], axis=1)
+    return course.max(axis=1), course
+
+
+def reaction_response(paired: PairedSet, seed: int = 0) -> dict:
+    """Cue-locked response of each reaction's channel, prediction vs ground truth (docs/evaluation.md).
+
+    For every cue that can trigger the reaction (answered or not): the largest change of the channel within
+    RESPONSE_FRAMES after the cue, from the frame just before it; averaged over cues, minus the same statistic
+    at random frames (RANDOM_FRAMES_PER_CLIP per clip, the same frames for both). `fraction` is the
+    prediction's value over the truth's. `onset_lag_frames`: where the cue-locked mean course first reaches
+    half its peak.
+    """
+    rng = np.random.default_rng(seed)
+    out = {}
+    for kind, (cue_types, (block, column), sign) in REACTIONS.items():
+        sums = {"pred": [], "gt": []}
+        courses = {"pred": [], "gt": []}
+        random = {"pred": [], "gt": []}
+        for pred, gt, truth in zip(paired.pred, paired.gt, paired.truths):
+            t = gt.frames
+            cues = np.array([c["frame"] for c in truth["cues"] if c["type"] in cue_types
+                             and 1 <= c["frame"] < t - RESPONSE_FRAMES], np.int64)
+            probe = rng.integers(1, t - RESPONSE_FRAMES, RANDOM_FRAMES_PER_CLIP) if t > RESPONSE_FRAMES + 1 else \
+                np.zeros(0, np.int64)
+            for label, m in (("pred", pred), ("gt", gt)):
+                x = np.asarray(getattr(m, block), np.float64)[:, column]
+                if len(cues):
+                    peak, course = _rises(x, cues, sign)
+                    sums[label].append(peak)
+                    courses[label].append(course)
+                if len(probe):
+                    random[label].append(_rises(x, probe, sign)[0])
+        row = {"cues": int(sum(len(v) for v in sums["gt"]))}
+        for label in ("pred", "gt"):
+            if not sums[label]:
+                row[label] = row[f"{label}_onset_lag_frames"] = None
+                continue
+            cue_mean = float(np.concatenate(sums[label]).mean())
+            chance = float(np.concatenate(random[label]).mean()) if random[label] else 0.0
+            row[label] = cue_mean - chance
+            course = np.concatenate(courses[label]).mean(axis=0)
+            row[f"{label}_onset_lag_frames"] = int(np.argmax(course >= 0.5 * course.max())) if course.max() > 0 else None
+        row["fraction"] = (row["pred"] / row["gt"]) if row.get("gt") else None
+        out[kind] = row
+    return out
+
+
+def drift_report(motions: list[FaceMotion]) -> dict:
+    """Head drift of generated motion: per angle, the largest excursion from the first frame and the linear
+    trend over each clip (slope x duration), in degrees; the largest of each over the clips."""
+    angles = ("pitch", "yaw", "roll")
+    excursion, trend = np.zeros(3), np.zeros(3)
+    for m in motions:
+        head = np.degrees(np.asarray(m.head, np.float64))
+        excursion = np.maximum(excursion, np.abs(head - head[0]).max(axis=0))
+        if m.frames > 1:
+            slope = np.polyfit(np.arange(m.frames) / m.fps, head, 1)[0]
+            trend = np.where(np.abs(slope * m.frames / m.fps) > np.abs(trend), slope * m.frames / m.fps, trend)
+    return {"max_excursion_deg": dict(zip(angles, excursion.tolist())), "trend_deg": dict(zip(angles, trend.tolist())),
+            "max_abs_angle_deg": dict(zip(angles, np.max([np.abs(np.degrees(m.head)).max(axis=0)
+                                                           for m in motions], axis=0).tolist()))}
 
 
 def blink_report(paired: PairedSet) -> dict:
@@ -205,6 +285,14 @@ def format_report(report: dict, label: str = "prediction") -> str:
         text.append(f"blinks: rate {_fmt(b['pred']['rate_bpm'])} BPM (GT {_fmt(b['gt']['rate_bpm'])}), "
                     f"mean duration {_fmt(b['pred']['duration_ms'])} ms (GT {_fmt(b['gt']['duration_ms'])}); "
                     f"Δrate {_fmt(b['rate_error_bpm'])} BPM, Δduration {_fmt(b['duration_error_ms'])} ms")
+    for kind, r in (report.get("reaction_response") or {}).items():
+        text.append(f"{kind}: cue-locked response {_fmt(r['pred'], 4)} (GT {_fmt(r['gt'], 4)}), "
+                    f"{_fmt(None if r['fraction'] is None else 100 * r['fraction'], 0)}% of the truth's over "
+                    f"{r['cues']} cues; onset {r['pred_onset_lag_frames']} frames (GT {r['gt_onset_lag_frames']})")
+    d = report.get("drift")
+    if d:
+        text.append("head drift: largest excursion " + ", ".join(f"{k} {v:.1f}°" for k, v in d["max_excursion_deg"].items())
+                    + "; trend " + ", ".join(f"{k} {v:+.1f}°" for k, v in d["trend_deg"].items()))
     for block, g in (report.get("gate") or {}).items():
         a, d = g["onset_alignment"], g["decile_velocity"]
         text.append(f"gate vs GT {block} onsets: {a['onsets']} onsets, median offset {_fmt(a['median_offset_frames'])} "
@@ -216,3 +304,31 @@ def format_report(report: dict, label: str = "prediction") -> str:
 
 def _fmt(x: float | None, digits: int = 2) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+NOD_WINDOW_FRAMES = 20  # a nod after a pause: the head's largest dip within this many frames
+NOD_MIN_DEG = 1.0  # a dip of at least this much counts as a nod
+
+
+def nods_after_pauses(motion: FaceMotion, samples: np.ndarray, sample_rate_hz: float, seed: int = 0) -> dict:
+    """Where the truth is unknown: the head-pitch dip (deg, down positive) within NOD_WINDOW_FRAMES after each
+    pause onset the energy detector finds in the audio (`detectors.speech_cues`), its mean beside the same at
+    random frames, and `nods`, the pauses followed by a dip of at least NOD_MIN_DEG."""
+    pauses = detectors.speech_cues(samples, sample_rate_hz, motion.fps, motion.frames)["pause_onset"]
+    pitch = np.degrees(np.asarray(motion.head, np.float64)[:, 0])
+    last = motion.frames - NOD_WINDOW_FRAMES
+
+    def dips(frames: np.ndarray) -> list[float]:
+        return [float((pitch[f - 1] - pitch[f:f + NOD_WINDOW_FRAMES]).max()) for f in frames if 1 <= f < last]
+
+    after = dips(pauses)
+    anywhere = dips(np.random.default_rng(seed).integers(1, max(2, last), 300)) if last > 1 else []
+    return {"pauses": len(after), "nods": int(sum(d >= NOD_MIN_DEG for d in after)),
+            "dip_after_pauses_deg": float(np.mean(after)) if after else None,
+            "dip_at_random_frames_deg": float(np.mean(anywhere)) if anywhere else None}
+
+
+def blinks_per_minute(motion: FaceMotion) -> float:
+    """Blinks per minute of robot-preset motion, by the shared detector on 1 - eyeBlink."""
+    found = detectors.detect_blinks(detectors.eye_openness_from_blendshapes(motion.blendshapes), motion.fps)
+    return detectors.blink_rate_bpm(found, motion.frames / motion.fps)

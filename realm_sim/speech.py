@@ -181,9 +181,9 @@ def available() -> None:
 def fresh_process_pool(workers: int) -> ProcessPoolExecutor:
     """Workers that each run one task in a new process (forkserver), so espeak-ng starts from its initial state.
 
-    The fork server imports the benchmark generator once (its import, scipy's above all, costs more
-    than a clip), and every worker is forked from it before the synthesiser is ever loaded.
+    The fork server imports the benchmark generator once (`realm_sim._forkserver`), and every worker
+    is forked from it before the synthesiser is ever loaded.
     """
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["realm_sim.synth"])
+    context.set_forkserver_preload(["realm_sim._forkserver"])
     return ProcessPoolExecutor(max_workers=workers, mp_context=context, max_tasks_per_child=1)

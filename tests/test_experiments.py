@@ -100,52 +100,28 @@ def test_twin_plausibility(work):
         assert finite(r["rmse_mean"]) and r["limit_violations"] == 0 and r["rate_violations"] == 0
 
 
-@pytest.fixture(scope="module")
-def default_checkpoint_on_small_benchmark(tmp_path_factory):
-    """train_default_checkpoint (the module), a 7-clip synthetic benchmark and the default checkpoint's rollouts
-    of its test split."""
+def test_default_checkpoint_figures_on_a_small_benchmark(tmp_path):
+    """train_default_checkpoint's measurements, from the neutral face: split figures against a baseline, the
+    listening metrics, stillness on silence and long speech, the bundled speech and the seeds."""
     sys.path.insert(0, str(EXPERIMENTS))
     try:
-        import train_default_checkpoint
+        import train_default_checkpoint as script
     finally:
         sys.path.remove(str(EXPERIMENTS))
+    from policies.baselines import make_baseline
     from policies.realm import RealmPolicy
     from realm_sim import synth
     from realm_sim.datasets import open_dataset
-    data = tmp_path_factory.mktemp("default_checkpoint") / "d"
-    synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(8.0, 10.0)), data)
-    dataset = open_dataset(data)
-    return train_default_checkpoint, dataset, train_default_checkpoint.rollouts(RealmPolicy.load(), dataset, "test")
-
-
-def test_default_checkpoint_oracle_references(default_checkpoint_on_small_benchmark):
-    """The benchmark's own listener redrawn: the median beats one draw on L1, a draw has about the truth's
-    variance, and mixes of the two lie between them."""
-    from realm_sim import metrics
-    script, dataset, predictions = default_checkpoint_on_small_benchmark
-    ref = script.oracle_references(predictions, dataset, "test", draws=6)
-    truth_var = metrics.temporal_variance([c.listener_motion.expression for c in dataset.clips("test")])
-    sweep = ref.pop("realm_with_sampled_blinks_and_gaze_excursions")
-    l1 = {k: v["l1_exp"] for k, v in ref.items() if k != "draws"}
-    var = {k: v["var_exp"] for k, v in ref.items() if k != "draws"}
-    assert list(sweep) == [str(s) for s in script.REALM_GAZE_SHARES]
-    sweep_var = [var["realm_with_sampled_blinks"]] + [v["var_exp"] for v in sweep.values()]
-    assert sweep_var == sorted(sweep_var)  # larger gaze excursions, more variance
-    assert 0.5 * truth_var < var["sample"] < 2.0 * truth_var and var["conditional_mean"] < var["sample"]
-    assert l1["conditional_median"] < l1["median_with_sampled_blinks"] < l1["median_with_sampled_blinks_and_half_gaze"]
-    assert l1["median_with_sampled_blinks_and_half_gaze"] < l1["median_with_sampled_blinks_and_gaze"] < l1["sample"]
-    assert var["conditional_median"] < var["median_with_sampled_blinks"] < var["median_with_sampled_blinks_and_gaze"]
-    assert all(math.isfinite(v) for v in list(l1.values()) + list(var.values()) + [v["l1_exp"] for v in sweep.values()])
-
-
-def test_default_checkpoint_channel_groups_add_up(default_checkpoint_on_small_benchmark):
-    """The per-group parts of L1 add up to the L1, the truth's variance shares to 1, and blinks are counted."""
-    from realm_sim import metrics
-    script, dataset, predictions = default_checkpoint_on_small_benchmark
-    groups = script.channel_groups(predictions, dataset, "test")
-    gt = [c.listener_motion.expression for c in dataset.clips("test")]
-    assert sum(g["l1_exp_part"] for g in groups.values()) == pytest.approx(
-        metrics.l1([p.expression for p in predictions], gt))
-    assert sum(g["truth_variance_share"] for g in groups.values()) == pytest.approx(1.0)
-    truth_blinks = sum(len(c.truth["blinks"]) for c in dataset.clips("test"))
-    assert 0 < groups["blinks"]["truth_blinks"] <= truth_blinks and groups["blinks"]["model_blinks"] >= 0
+    synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(10.0, 12.0)), tmp_path / "d")
+    dataset = open_dataset(tmp_path / "d")
+    policy = RealmPolicy.load()
+    baselines = {"mean_listener": make_baseline("mean_listener").fit(dataset, seed=0)}
+    test = script.split_figures(policy, baselines, dataset, "test")
+    assert set(test["reaction_response"]) == {"nod", "brow_raise", "smile"}
+    assert finite(test["realm"]["l1_exp"]) and finite(test["realm"]["coarse_l1_exp"])
+    assert finite(test["baselines"]["mean_listener"]["fid_delta_fm_exp"])
+    assert test["blinks"]["gt"]["blinks"] > 0 and set(test["drift"]) >= {"max_excursion_deg", "trend_deg"}
+    speech = script.speech_figures(policy, dataset)
+    assert speech["seeds"]["same_seed_same_output"] is True
+    assert speech["bundled_speech"]["nods"]["pauses"] > 0 and finite(speech["bundled_speech"]["blinks_per_minute"])
+    assert finite(speech["silence_20s"]["max_excursion_deg"]["yaw"]) and speech["speech_3min"]["seconds"] > 0

@@ -121,7 +121,7 @@ def test_refinement_off_and_unmodulated_noise():
     assert torch.equal(g1, g2) and torch.equal(b1, b2)  # constants, not functions of the audio
 
 
-SWITCHES = [None, "gated_fusion", "refinement", "shifted_attention", "event_sampler", "absolute_output",
+SWITCHES = [None, "gated_fusion", "refinement", "shifted_attention", "event_sampler", ("rest_pull", 0.0),
             ("decoder_queries", "learned"), ("speaker_context_windows", 0), ("speaker_context_windows", 2),
             "modulated_noise"]
 

@@ -210,3 +210,34 @@ def test_stage_one_fit_term_is_l1_or_squared_error():
         weights[fit] = trainer.run().coarse.decoder.expression_head.weight.detach().clone()
         assert np.isfinite(trainer.history[-1]["train_l1"]) and trainer.history[-1]["train_l1"] > 0  # L1 either way
     assert not torch.equal(weights["l1"], weights["mse"])
+
+
+def test_segments_carry_the_speaker_context_before_the_first_target_window():
+    from policies.realm.train import segments
+    t, f, w, k = 64, 3, 8, 2
+    audio = np.arange(t, dtype=np.float32)[:, None].repeat(f, axis=1)
+    motion = np.zeros((t, 55), np.float32)
+    onsets = np.zeros((t, 2), np.float32)
+    onsets[20, 1] = 1.0
+    a, m, o = segments([(audio, motion, onsets)], w, k, stride=8, context_windows=1)
+    assert a.shape[1:] == ((1 + k) * w, f) and m.shape[1:] == ((1 + k) * w, 55) and o.shape[1:] == (k * w, 2)
+    # segment s: history frames s..s+W-1, targets from s+W; the context starts one window before the targets
+    assert a[0, :, 0].tolist() == list(range(0, 3 * w))
+    assert a[1, :, 0].tolist() == list(range(8, 8 + 3 * w))
+    assert o[0, 20 - w, 1] == 1.0  # onsets are on the target frames' timeline
+    a2, _, _ = segments([(audio, motion, onsets)], w, k, stride=8, context_windows=2)
+    assert a2[0, :, 0].tolist() == [0.0] * w + list(range(0, 3 * w))  # before the clip: its first frame
+
+
+def test_neutral_history_and_pose_weight_settings():
+    config = TrainConfig(model=TINY, stage1_epochs=1, stage2_epochs=0, batch_size=8, stride_frames=8,
+                         neutral_history_prob=1.0, seed_history_prob=0.0, reconstruction="mse", lambda_pose=5.0)
+    trainer = Trainer(toy_dataset(), config, progress=False)
+    audio, motion, _, _ = trainer.train_data.tensors
+    _, history, _, _, _ = trainer._batch_inputs(audio[:4], motion[:4], train=True)
+    assert torch.allclose(history, trainer.norm.motion(torch.zeros(1, 1, 55)).expand_as(history))
+    trainer.run()
+    for bad, message in (({"neutral_history_prob": 1.5}, "neutral_history_prob must be in"),
+                         ({"lambda_pose": -1}, "lambda_pose must be >= 0")):
+        with pytest.raises(InputError, match=message):
+            TrainConfig(**bad)

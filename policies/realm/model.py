@@ -32,7 +32,7 @@ PRESET_DIMS = {  # preset -> (audio feature dim, expression dim, pose dim)
 CONFIG_MOST = {"speaker_layers": 64, "decoder_layers": 64, "window": 1024}  # upper bounds of config fields
 ARKIT_EXPRESSION_DIM = 52
 # The paper code's choices where the paper is silent: what a checkpoint written before these fields meant.
-PAPER_CODE_CHOICES = {"speaker_context_windows": 0, "decoder_queries": "learned", "absolute_output": False,
+PAPER_CODE_CHOICES = {"speaker_context_windows": 0, "decoder_queries": "learned", "rest_pull": 0.0,
                       "event_sampler": False}
 N_EVENTS = 2  # blink, gaze shift (policies/realm/events.py)
 
@@ -68,7 +68,7 @@ class RealmConfig:
     # Choices the paper leaves open (docs/realm.md, "Departures"); the value after "paper code:" restores it.
     speaker_context_windows: int = 1  # windows of audio before the window in the speaker memory (paper code: 0)
     decoder_queries: str = "memory"  # "memory": per-frame queries from Z plus learned ones (paper code: "learned")
-    absolute_output: bool = True  # coarse frames in normalised units (paper code: False, offsets from the last frame)
+    rest_pull: float = 0.1  # share of the last frame's deviation from the rest removed per window (paper code: 0)
     event_sampler: bool | None = None  # blinks and gaze shifts sampled as events (None: on for the robot preset)
 
     def __post_init__(self):
@@ -92,6 +92,9 @@ class RealmConfig:
             raise ValueError(f"decoder_queries must be 'memory' or 'learned', got {self.decoder_queries!r}")
         if self.speaker_context_windows > 8:
             raise ValueError(f"speaker_context_windows must be at most 8, got {self.speaker_context_windows}")
+        if not (isinstance(self.rest_pull, (int, float)) and not isinstance(self.rest_pull, bool)
+                and 0 <= self.rest_pull <= 1):
+            raise ValueError(f"rest_pull must be a number in [0, 1], got {self.rest_pull!r}")
         if not (isinstance(self.dropout, (int, float)) and not isinstance(self.dropout, bool)
                 and 0 <= self.dropout < 1):
             raise ValueError(f"dropout must be a number in [0, 1), got {self.dropout!r}")
@@ -292,7 +295,7 @@ class ReactionDecoder(nn.Module):
         self.lstm = nn.LSTM(cfg.width, cfg.lstm_hidden, num_layers=1, batch_first=True)
         self.expression_head = nn.Linear(cfg.lstm_hidden, cfg.expression_dim)
         self.pose_head = nn.Linear(cfg.lstm_hidden, cfg.pose_dim)
-        for head in (self.expression_head, self.pose_head):  # start at the data mean (or "hold the last frame")
+        for head in (self.expression_head, self.pose_head):  # start by (nearly) holding the last frame
             nn.init.zeros_(head.weight)
             nn.init.zeros_(head.bias)
         self.event_head = nn.Linear(cfg.lstm_hidden, N_EVENTS) if cfg.event_sampler else None
@@ -301,8 +304,8 @@ class ReactionDecoder(nn.Module):
             nn.init.constant_(self.event_head.bias, -4.6)
 
     def forward(self, z: torch.Tensor):
-        """Expression B x W x d_x and pose B x W x d_r (normalised units, or offsets from the last history
-        frame), and event-hazard logits B x W x N_EVENTS (None without the event sampler)."""
+        """Expression B x W x d_x and pose B x W x d_r (offsets from the pulled last history frame), and
+        event-hazard logits B x W x N_EVENTS (None without the event sampler)."""
         b, w = z.shape[0], z.shape[1]
         memory = self.memory(z)
         y = self.queries[:w].expand(b, -1, -1)
@@ -366,12 +369,13 @@ class CoarseModel(nn.Module):
 
     def step(self, speaker: torch.Tensor, history: torch.Tensor):
         """One window from its speaker context's encoding (B x (P+1)W x D) and history (B x W x d_m): coarse
-        motion B x W x d_m (normalised units), gate B x W (or None), event-hazard logits (or None)."""
+        motion B x W x d_m (normalised units: 0 is the training mean, the listener's rest), gate B x W (or
+        None), event-hazard logits (or None). The decoder's outputs are offsets from the last history frame
+        pulled `rest_pull` of the way back to the rest, so that nothing integrates window after window
+        unless the decoder keeps pushing."""
         z, gate = self.fusion(self.encode_history(history), speaker)
         d_x, d_r, hazards = self.decoder(z)
-        out = torch.cat([d_x, d_r], dim=-1)
-        if not self.cfg.absolute_output:
-            out = history[:, -1:, :] + out
+        out = (1.0 - self.cfg.rest_pull) * history[:, -1:, :] + torch.cat([d_x, d_r], dim=-1)
         return out, gate, hazards
 
     def forward(self, audio: torch.Tensor, history: torch.Tensor):

@@ -61,6 +61,7 @@ class TrainConfig:
     weight_decay: float = 1e-4
     reconstruction: str = "l1"  # stage I's fit term: "l1" (the paper's) or "mse" (squared error, the authors' code)
     lambda_reconstruction: float = 1.0
+    lambda_pose: float = 1.0  # with reconstruction "mse": the pose block's squared error counts this many times
     l1_finetune_epochs: int = 0  # after stage I, more stage-I epochs with the paper's L1 (weight 1), fresh AdamW
     finetune_lr: float = 2e-4
     lambda_velocity: float = 1.0
@@ -105,7 +106,7 @@ class TrainConfig:
 _FRACTIONS = ("warmup_fraction", "seed_history_prob", "neutral_history_prob", "val_fraction")
 _LEAST = {"segment_windows": 1, "stride_frames": 1, "batch_size": 1, "stage1_epochs": 0, "stage2_epochs": 0,
           "l1_finetune_epochs": 0, "stage1_lr": 0, "stage2_lr": 0, "finetune_lr": 0, "warmup_fraction": 0,
-          "weight_decay": 0, "lambda_reconstruction": 0, "lambda_velocity": 0, "lambda_boundary": 0,
+          "weight_decay": 0, "lambda_reconstruction": 0, "lambda_pose": 0, "lambda_velocity": 0, "lambda_boundary": 0,
           "lambda_adversarial": 0, "seed_history_prob": 0, "neutral_history_prob": 0, "lambda_event": 0,
           "val_fraction": 0, "seed": 0}
 
@@ -422,6 +423,9 @@ class Trainer:
                 rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
                 finetune = self.phase == 1  # the paper's L1 at weight 1
                 fit = rec if finetune or c.reconstruction == "l1" else squared_error(pred, target)
+                if c.lambda_pose != 1.0 and not finetune and c.reconstruction == "mse":
+                    fit = fit + (c.lambda_pose - 1.0) * squared_error(pred[..., cfg.expression_dim:],
+                                                                      target[..., cfg.expression_dim:])
                 weight = 1.0 if finetune else c.lambda_reconstruction
                 loss = weight * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
                 terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
