@@ -47,7 +47,7 @@ sys.path.insert(0, str(ROOT))
 from realm_sim import constants, synth  # noqa: E402
 from realm_sim.atomic import atomic_path  # noqa: E402
 from realm_sim.datasets import open_dataset  # noqa: E402
-from policies.realm.model import CoarseModel, RealmConfig, ReactiveFusion  # noqa: E402
+from policies.realm.model import PAPER_CODE_CHOICES, CoarseModel, RealmConfig, ReactiveFusion  # noqa: E402
 from policies.realm.train import (clip_arrays, coarse_losses, fit_normalization, split_clips,  # noqa: E402
                                   squared_error)
 
@@ -66,7 +66,7 @@ def training_windows(clips):
     """Audio N x W x F, motion N x 2W x d_m (history, target) and the indices of the timeable windows."""
     audio, motion, timeable = [], [], []
     for clip in clips:
-        a, m = clip_arrays(clip)
+        a, m, _ = clip_arrays(clip)
         onsets = reactions(clip)
         for s in range(0, len(m) - 2 * W + 1, STRIDE):
             t0 = s + W
@@ -81,7 +81,7 @@ def test_windows(clips):
     """The windows that hold a reaction's cue and its onset p (1 <= p <= 12): (type, p), audio, history, truth."""
     cases, audio, history, truth = [], [], [], []
     for clip in clips:
-        a, m = clip_arrays(clip)
+        a, m, _ = clip_arrays(clip)
         for f, c, kind in reactions(clip):
             k, p = c // W, f - (c // W) * W
             if k >= 1 and 1 <= p <= 12 and (k + 1) * W <= len(m):
@@ -149,7 +149,8 @@ def run(name: str, data, steps: int, batch: int = 64, seed: int = 0, alibi_slope
     squared error (summed over channels, data units), weighted by `reconstruction_weight`."""
     train, norm, (audio, motion, timeable), (cases, t_audio, t_history, t_truth) = data
     torch.manual_seed(seed)
-    cfg = RealmConfig(audio_dim=audio.shape[2], expression_dim=52, pose_dim=3, dropout=0.0)
+    cfg = RealmConfig(audio_dim=audio.shape[2], expression_dim=52, pose_dim=3, dropout=0.0,
+                      **PAPER_CODE_CHOICES)  # single windows of in-window audio: the paper code's pathway
     net = Variant(name, cfg if alibi_slopes is None else replace(cfg, alibi_slopes=tuple(alibi_slopes)))
     opt = torch.optim.AdamW(net.parameters(), lr=1e-3, betas=(0.9, 0.999), weight_decay=1e-4)
     rng = torch.Generator().manual_seed(seed)
@@ -204,7 +205,8 @@ def main() -> int:
         synth.generate_dataset(synth.SynthConfig(clips=48, seed=0, duration_s=(20.0, 30.0)), args.data)
     dataset = open_dataset(args.data)
     train, _ = split_clips(dataset, 0.1)
-    data = train, fit_normalization(train), training_windows(train), test_windows(dataset.clips("test"))
+    data = (train, fit_normalization([clip_arrays(c) for c in train]), training_windows(train),
+            test_windows(dataset.clips("test")))
     results = []
     for name in args.variants:
         results.append(run(name, data, args.steps, alibi_slopes=args.alibi_slopes, reconstruction=args.reconstruction,

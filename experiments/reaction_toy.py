@@ -34,7 +34,8 @@ LAG_FRAMES = 8  # the bump starts this long after its click: the benchmark's lag
 
 
 def toy_batch(rng: np.random.Generator, n: int, windows: int):
-    """(audio n x K x W x 8, seed history n x W x 3, target n x K W x 3) of the toy task."""
+    """(audio n x (1 + K) W x 8: the history window's, then the K windows', seed history n x W x 3, target
+    n x K W x 3) of the toy task."""
     frames = W * (windows + 1)
     audio = rng.normal(0, 0.1, (n, frames, AUDIO_DIM))
     motion = np.zeros((n, frames, 3))
@@ -47,7 +48,7 @@ def toy_batch(rng: np.random.Generator, n: int, windows: int):
             motion[b, start:end, 2] -= bump[:end - start]
     t = lambda x: torch.as_tensor(x, dtype=torch.float32)  # noqa: E731
     history = t(motion[:, W - 1:W]).expand(n, W, 3)  # the seed frame repeated, as at a clip's start
-    return t(audio[:, W:]).reshape(n, windows, W, AUDIO_DIM), history, t(motion[:, W:])
+    return t(audio), history, t(motion[:, W:])
 
 
 def train_and_evaluate(windows: int, steps: int, seed: int = 0) -> dict:
@@ -57,7 +58,7 @@ def train_and_evaluate(windows: int, steps: int, seed: int = 0) -> dict:
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
     for _ in range(steps):
         audio, history, target = toy_batch(rng, 32, windows)
-        pred, _, _ = model(audio, history)
+        pred = model(audio, history)[0]
         loss = (pred.reshape(32, -1, 3) - target).abs().sum(-1).mean()
         opt.zero_grad()
         loss.backward()
