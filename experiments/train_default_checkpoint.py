@@ -43,12 +43,13 @@ from policies.realm.train import TrainConfig, Trainer  # noqa: E402
 # The default checkpoint's training settings (everything else as TrainConfig's and RealmConfig's defaults:
 # the speaker memory over the previous window, per-frame decoder queries, absolute coarse output and the
 # event sampler). Stage I fits with the squared error x10 (with the paper's L1 from the start the coarse
-# pathway does not learn the cue-locked reactions, docs/realm.md), the pose block's 5 times; rollouts of 8
+# pathway does not learn the cue-locked reactions, docs/realm.md), the pose block's 5 times, at a stage-I
+# learning rate of 3e-4 (at 1e-3 the loss rose again after the warm-up and nothing reacted); rollouts of 8
 # windows start from the true history, its last frame repeated or the neutral face.
 DEFAULT_TRAINING = {"stage1_epochs": 22, "l1_finetune_epochs": 0, "stage2_epochs": 3, "stage2_lr": 1e-3,
                     "spectral_norm": True, "batch_size": 32, "stride_frames": 16, "segment_windows": 8,
                     "seed_history_prob": 0.3, "neutral_history_prob": 0.3, "reconstruction": "mse",
-                    "lambda_reconstruction": 10.0, "lambda_pose": 5.0}
+                    "lambda_reconstruction": 10.0, "lambda_pose": 5.0, "stage1_lr": 3e-4}
 BASELINES = {"mean_listener": {}, "nearest_neighbour": {}, "speaker_mirror": {},
              "sequence_regressor": {"epochs": 8, "hidden": 64, "window_frames": 128, "stride_frames": 32}}
 SILENCE_S, LONG_SPEECH_S = 20.0, 180.0
@@ -63,15 +64,6 @@ def generate_split(policy, clips, seed: int = 0, speaker_motion: bool = False) -
     return out
 
 
-@torch.inference_mode()
-def coarse_output(policy: RealmPolicy, clip) -> np.ndarray:
-    """The coarse pathway's expression alone (no refinement, no events), rolled out from the neutral face."""
-    a, t = policy.audio_tensor(clip.speaker_features)
-    history = policy.history_tensor(None)
-    coarse = policy.model.coarse(policy.lead(a)[None], history[None])[0][0].reshape(-1, policy.cfg.motion_dim)
-    return policy.to_motion(coarse[:t], None).expression
-
-
 def split_figures(policy: RealmPolicy, baselines: dict, dataset, split: str) -> dict:
     clips = dataset.clips(split)
     gt = [c.listener_motion for c in clips]
@@ -83,8 +75,9 @@ def split_figures(policy: RealmPolicy, baselines: dict, dataset, split: str) -> 
     out = {"clips": len(clips), "realm": {"l1_exp": m["l1"], "fid_delta_fm_exp": m["fid_delta_fm"],
                                           "var_exp": m["var"], "gt_var_exp": m["var_gt"],
                                           "var_share_of_truth": m["var"] / m["var_gt"],
-                                          "coarse_l1_exp": metrics.l1([coarse_output(policy, c) for c in clips],
-                                                                      [g.expression for g in gt])},
+                                          "coarse_l1_exp": metrics.l1(
+                                              [policy.generate_coarse(c.speaker_features, c.fps).expression
+                                               for c in clips], [g.expression for g in gt])},
            "reaction_response": report["reaction_response"], "blinks": report["blinks"], "drift": report["drift"],
            "baselines": {}}
     for name, base in baselines.items():

@@ -369,7 +369,9 @@ def speech_timeline(rng: np.random.Generator, spk: SpeechSpeaker, frames: int, f
     word's cue is the first frame boundary after the onset of its stressed vowel (where its pitch
     accent is heard; a word's first consonant may be a silent closure). Cues are at least CUE_SPACING_S apart: a
     phrase ending too soon after the last cue is followed by a hesitation and more talk, and an
-    emphasis that would break the spacing is spoken plainly instead.
+    emphasis that would break the spacing is spoken plainly instead. Near the clip's end, a turn that
+    is still going on talks to the end (the last phrase runs past it or ends too close to it for a
+    pause), so every silence of PAUSE_CUE_MIN_S or more starts with a cue.
     """
     phrases, laughs, cues, words, stretches = [], [], [], [], []
     spacing = int(np.ceil(CUE_SPACING_S * fps))
@@ -377,6 +379,7 @@ def speech_timeline(rng: np.random.Generator, spk: SpeechSpeaker, frames: int, f
     frame_samples = sr / fps
     last_cue = -10**9
     cursor = rng.uniform(0.3, 1.0) * sr  # sample where the next sound may start
+    talking = False  # the last sound was not followed by a pause cue: the turn goes on
     while True:
         plan = _draw_phrase(rng, spk)
         said = None
@@ -396,17 +399,20 @@ def speech_timeline(rng: np.random.Generator, spk: SpeechSpeaker, frames: int, f
                 continue
         end_frame = int(np.ceil((cursor + said["end"]) / frame_samples))
         start = int(round(end_frame * frame_samples - said["end"]))
-        if end_frame > frames - min_pause:
-            break
+        if end_frame > frames - min_pause and not talking:
+            break  # the clip ends in the pause after the last cue
         phrases.append({"start": start, "audio": said["audio"], "text": said["text"]})
-        if said["emphasis"] is not None:
+        if said["emphasis"] is not None and int(np.ceil((start + said["emphasis"]["stress"]) / frame_samples)) < frames:
             w = said["emphasis"]
             cue = int(np.ceil((start + w["stress"]) / frame_samples))
             cues.append((cue, "emphasis"))
             words.append({"word": w["word"], "start_s": (start + w["start"]) / sr,
                           "stress_s": (start + w["stress"]) / sr, "end_s": (start + w["end"]) / sr, "frame": cue})
             last_cue = cue
+        if end_frame > frames - min_pause:
+            break  # talked to the end
         gap = rng.uniform(*HESITATION_S) * sr
+        talking = True
         if end_frame - last_cue < spacing:  # too soon for a cue: a hesitation, and the turn goes on
             cursor = end_frame * frame_samples + gap
             continue
@@ -419,7 +425,7 @@ def speech_timeline(rng: np.random.Generator, spk: SpeechSpeaker, frames: int, f
             cursor = laugh_end * frame_samples + rng.uniform(*HESITATION_S) * sr  # talk on after laughing
             continue
         cues.append((end_frame, "pause_onset"))
-        last_cue = end_frame
+        last_cue, talking = end_frame, False
         if rng.random() < STRETCH_PROB:
             pause = int(round(rng.uniform(*STRETCH_S) * fps))
             stretches.append((end_frame, min(frames, end_frame + pause)))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from realm_sim import audio, cli, metrics
+from realm_sim import audio, cli, detectors, evaluation, metrics
 from realm_sim.datasets import open_dataset
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, load_motion_npz, save_motion_npz
@@ -185,35 +185,47 @@ def test_batch_generate_one_file_per_clip(files, tmp_path):
 
 @pytest.fixture(scope="module")
 def default_checkpoint_run(tmp_path_factory):
-    """The default checkpoint and the mean listener on a small benchmark it was not trained on."""
+    """The default checkpoint, generating from the neutral face, and the mean listener on a small speech
+    benchmark drawn with a seed it was not trained on."""
     data = tmp_path_factory.mktemp("default") / "data"
     subprocess.run([sys.executable, "-m", "realm_sim", "dataset", "synth", "--out", str(data), "--clips", "14",
-                    "--duration-s", "20", "25", "--seed", "11", "--speaker", "buzz"], check=True, capture_output=True, cwd=ROOT)
+                    "--duration-s", "20", "25", "--seed", "11"], check=True, capture_output=True, cwd=ROOT)
     ds = open_dataset(data)
     policy = RealmPolicy.load()
     mean_frame = np.concatenate([c.listener_motion.expression for c in ds.clips("train")]).mean(axis=0)
-    pred, base, gt = [], [], []
-    for i, clip in enumerate(ds.clips("test")):
-        m = clip.listener_motion
-        first = FaceMotion(m.expression[:1], m.pose[:1], m.fps)
-        pred.append(policy.generate(clip.speaker_features, clip.fps, history=first, seed=i).expression)
-        base.append(np.repeat(mean_frame[None], m.frames, axis=0))
-        gt.append(m.expression)
-    return policy, pred, base, gt
+    clips = ds.clips("test") + ds.clips("ood")
+    pred = [policy.generate(c.speaker_features, c.fps, history=None, seed=i) for i, c in enumerate(clips)]
+    coarse = [policy.generate_coarse(c.speaker_features, c.fps).expression for c in clips]
+    base = [np.repeat(mean_frame[None], c.listener_motion.frames, axis=0) for c in clips]
+    return policy, clips, pred, coarse, base
 
 
 def test_default_checkpoint_beats_the_mean_listener(default_checkpoint_run):
-    policy, pred, base, gt = default_checkpoint_run
+    policy, clips, pred, coarse, base = default_checkpoint_run
+    gt = [c.listener_motion.expression for c in clips]
     assert policy.preset == "robot" and DEFAULT_CHECKPOINT.stat().st_size < 10_000_000
-    assert metrics.l1(pred, gt) < metrics.l1(base, gt)
-    assert metrics.fid_delta_fm(pred, gt)[0] < metrics.fid_delta_fm(base, gt)[0]
+    assert metrics.l1(coarse, gt) < metrics.l1(base, gt)
+    assert metrics.fid_delta_fm([p.expression for p in pred], gt)[0] < metrics.fid_delta_fm(base, gt)[0]
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (docs/BENCHMARKS.md, REALM): the default checkpoint's "
-                   "expression variance is 47-56% of the ground truth's: its coarse rollout reacts to the cues and "
-                   "blinks at 63% of the truth's blink variance, but the refinement adds no blinks or gaze shifts of "
-                   "its own (its output with the benchmark generator's own blinks would reach 64%)")
-def test_default_checkpoint_expression_variance_within_25_percent(default_checkpoint_run):
-    _, pred, _, gt = default_checkpoint_run
-    var_p, var_g = metrics.temporal_variance(pred), metrics.temporal_variance(gt)
+def test_default_checkpoint_blinks_like_the_data_with_the_truths_variance(default_checkpoint_run):
+    _, clips, pred, _, _ = default_checkpoint_run
+    report = evaluation.blink_report(evaluation.PairedSet([c.clip_id for c in clips], pred,
+                                                          [c.listener_motion for c in clips]))
+    assert report["rate_error_bpm"] <= 3.0 and report["duration_error_ms"] <= 40.0, report
+    var_p = metrics.temporal_variance([p.expression for p in pred])
+    var_g = metrics.temporal_variance([c.listener_motion.expression for c in clips])
     assert abs(var_p - var_g) <= 0.25 * var_g, (var_p, var_g)
+
+
+def test_default_checkpoint_stays_still_on_silence_and_seeds_move_its_blinks(default_checkpoint_run):
+    policy = default_checkpoint_run[0]
+    silence = audio.audio_features(np.zeros(20 * 16000, np.float32), 16000, 30.0)
+    still = policy.generate(silence, 30.0, seed=0)
+    assert max(evaluation.drift_report([still])["max_excursion_deg"].values()) <= 3.0
+    speech = audio.audio_features(*audio.load_wav(ROOT / "assets" / "example_speech.wav"), 30.0)
+    a, b, again = (policy.generate(speech, 30.0, seed=s) for s in (0, 1, 0))
+    starts = [[s for s, _ in detectors.detect_blinks(detectors.eye_openness_from_blendshapes(m.blendshapes), 30.0)]
+              for m in (a, b)]
+    assert starts[0] and starts[1] and starts[0] != starts[1]
+    assert np.array_equal(a.expression, again.expression) and np.array_equal(a.pose, again.pose)

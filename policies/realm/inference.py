@@ -174,6 +174,18 @@ class RealmPolicy(Policy):
         return self.to_motion(motion[:t], None if gate is None else gate[:t], None if events is None else events[:t])
 
 
+    @torch.inference_mode()
+    def generate_coarse(self, speaker_features: np.ndarray, fps: float | None = None,
+                        history: FaceMotion | None = None) -> FaceMotion:
+        """The coarse pathway's output alone (no refinement, no events): what stage I learnt, deterministic."""
+        if fps is not None and abs(float(fps) - self.fps) > 1e-6:
+            raise InputError(f"{self.source}: checkpoint runs at {self.fps} fps, the features are at {fps} fps")
+        audio, t = self.audio_tensor(speaker_features)
+        coarse, gate, _, _ = self.model.coarse(self.lead(audio)[None], self.history_tensor(history)[None])
+        return self.to_motion(coarse[0].reshape(-1, self.cfg.motion_dim)[:t],
+                              None if gate is None else gate[0].reshape(-1)[:t])
+
+
 class RealmStream:
     """Streaming generation: `push(samples)` audio chunks, get the frames that became due.
 
