@@ -229,3 +229,15 @@ def test_default_checkpoint_stays_still_on_silence_and_seeds_move_its_blinks(def
               for m in (a, b)]
     assert starts[0] and starts[1] and starts[0] != starts[1]
     assert np.array_equal(a.expression, again.expression) and np.array_equal(a.pose, again.pose)
+
+
+@pytest.mark.xfail(strict=True, reason="known gap (docs/realm.md, Default checkpoint): on an unseen speech benchmark "
+                   "the default checkpoint's cue-locked response is 81-106% of the truth's for smiles, 27-59% for "
+                   "brow raises and 2-4% for nods")
+def test_default_checkpoint_reacts_to_every_cue_type(default_checkpoint_run):
+    _, clips, pred, _, _ = default_checkpoint_run
+    response = evaluation.reaction_response(evaluation.PairedSet(
+        [c.clip_id for c in clips], pred, [c.listener_motion for c in clips], None, [c.truth for c in clips]))
+    for kind, r in response.items():
+        assert 0.6 <= r["fraction"] <= 1.5, (kind, r)
+        assert abs(r["pred_onset_lag_frames"] - r["gt_onset_lag_frames"]) <= 2, (kind, r)
