@@ -240,7 +240,8 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
                        ("summary", SUMMARY_FILE), ("timings", TIMINGS_FILE)):
         files[name] = out / file
     from realm_sim.evaluation import blinks_per_minute, nods_after_pauses
-    listening = {"nods": nods_after_pauses(motion, samples, sample_rate), "blinks_per_minute": blinks_per_minute(motion)}
+    listening = {"nods": nods_after_pauses(motion, samples, sample_rate),
+                 "blinks_per_minute": blinks_per_minute(motion)}
     return DemoResult(out=out, frames=motion.frames, duration_s=motion.frames / fps, summary=summary,
                       stages=stages, files=files, listening=listening)
 

@@ -166,7 +166,8 @@ def reaction_response(paired: PairedSet, seed: int = 0) -> dict:
             chance = float(np.concatenate(random[label]).mean()) if random[label] else 0.0
             row[label] = cue_mean - chance
             course = np.concatenate(courses[label]).mean(axis=0)
-            row[f"{label}_onset_lag_frames"] = int(np.argmax(course >= 0.5 * course.max())) if course.max() > 0 else None
+            half = course >= 0.5 * course.max()
+            row[f"{label}_onset_lag_frames"] = int(np.argmax(half)) if course.max() > 0 else None
         row["fraction"] = (row["pred"] / row["gt"]) if row.get("gt") else None
         out[kind] = row
     return out
@@ -291,8 +292,8 @@ def format_report(report: dict, label: str = "prediction") -> str:
                     f"{r['cues']} cues; onset {r['pred_onset_lag_frames']} frames (GT {r['gt_onset_lag_frames']})")
     d = report.get("drift")
     if d:
-        text.append("head drift: largest excursion " + ", ".join(f"{k} {v:.1f}°" for k, v in d["max_excursion_deg"].items())
-                    + "; trend " + ", ".join(f"{k} {v:+.1f}°" for k, v in d["trend_deg"].items()))
+        text.append("head drift: largest excursion "
+                    + ", ".join(f"{k} {v:.1f}°" for k, v in d["max_excursion_deg"].items()) + "; trend " + ", ".join(f"{k} {v:+.1f}°" for k, v in d["trend_deg"].items()))
     for block, g in (report.get("gate") or {}).items():
         a, d = g["onset_alignment"], g["decile_velocity"]
         text.append(f"gate vs GT {block} onsets: {a['onsets']} onsets, median offset {_fmt(a['median_offset_frames'])} "

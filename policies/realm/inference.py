@@ -1,15 +1,16 @@
 """REALM inference: window-by-window rollout on a whole clip, and a streaming generator.
 
 Rollout: the clip's T frames are cut into windows of W; window k is generated from the speaker
-features of frames (k-P)W .. kW+W-1 (P = `speaker_context_windows`; before the clip, its first
-frame repeated) and the W coarse frames before it (its own previous output; for the first window,
-the given history, its last frame repeated when shorter than W, or the neutral face). The coarse trajectory is what feeds back (the coarse pathway is trained on exactly that in
-stage I); the refinement adds each window's stochastic expression residual and never feeds back.
-The noise of window k is the k-th draw of a generator seeded with `seed`, and with the event
-sampler blinks and gaze shifts are drawn frame after frame from the decoder's hazards by an
-`events.EventSampler` seeded with `seed` too, so the same seed gives the same output in batch and in
-streaming mode. A tail shorter than W is generated from features
-padded with the last frame and cut; a clip shorter than one window is refused.
+features of frames (k-P)W .. kW+W-1 (P = `speaker_context_windows`; before the clip, its first frame
+repeated) and the W coarse frames before it (its own previous output; for the first window, the
+given history, its last frame repeated when shorter than W, or the neutral face). The coarse
+trajectory is what feeds back (the coarse pathway is trained on exactly that in stage I); the
+refinement adds each window's stochastic expression residual and never feeds back. The noise of
+window k is the k-th draw of a generator seeded with `seed`, and with the event sampler blinks and
+gaze shifts are drawn frame after frame from the decoder's hazards by an `events.EventSampler`
+seeded with `seed` too, so the same seed gives the same output in batch and in streaming mode. A
+tail shorter than W is generated from features padded with the last frame and cut; a clip shorter
+than one window is refused.
 """
 
 from __future__ import annotations

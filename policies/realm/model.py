@@ -526,7 +526,8 @@ class GeneratorEval:
                            torch.zeros(cfg.window, cfg.motion_dim, device=dev))
         self.refine = None if generator.refiner is None else _trace(
             _Refine(generator), torch.zeros(2, cfg.window, cfg.motion_dim, device=dev),
-            torch.zeros(2, cfg.window, cfg.width, device=dev), torch.zeros(2, cfg.window, cfg.refine_channels, device=dev))
+            torch.zeros(2, cfg.window, cfg.width, device=dev),
+            torch.zeros(2, cfg.window, cfg.refine_channels, device=dev))
 
     def __call__(self, audio: torch.Tensor, history: torch.Tensor, noise: torch.Tensor | None):
         """Speaker features (P+K)W x F, history W x d_m and eps K x W x C (None without refinement) -> motion

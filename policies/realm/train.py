@@ -3,16 +3,17 @@
 Stage I may fit with the squared error instead of L1 and then be fine-tuned with the paper's L1 for
 `l1_finetune_epochs` more epochs (a fresh AdamW and schedule at `finetune_lr`) before stage II.
 
-Samples are segments of W history frames followed by K windows of W target frames, cut from
-the training clips, with the speaker audio from P windows before the first target window (P =
+Samples are segments of W history frames followed by K windows of W target frames, cut from the
+training clips, with the speaker audio from P windows before the first target window (P =
 `speaker_context_windows`); each is rolled out window by window on the model's own coarse output, as
 at inference, from the true history, its last frame repeated, or the neutral face. With the event
 sampler the targets are the motion without its blinks and gaze fixations (`events.py`), and the
-decoder's event hazards are fitted to the events' onsets (binary cross-entropy, `lambda_event`). Losses are computed in data units with the paper's definitions (sums over dimensions,
-means over frames). Under `torchrun --nproc-per-node N` each process trains on its shard
-(DistributedSampler) with DDP (gloo on CPU, NCCL on GPU); rank 0 validates and writes files.
-The RNG is reseeded at every epoch from (seed, epoch, rank), so a checkpoint written at the end
-of an epoch (model, optimisers, schedulers, epoch) resumes bit-exactly.
+decoder's event hazards are fitted to the events' onsets (binary cross-entropy, `lambda_event`).
+Losses are computed in data units with the paper's definitions (sums over dimensions, means over
+frames). Under `torchrun --nproc-per-node N` each process trains on its shard (DistributedSampler)
+with DDP (gloo on CPU, NCCL on GPU); rank 0 validates and writes files. The RNG is reseeded at every
+epoch from (seed, epoch, rank), so a checkpoint written at the end of an epoch (model, optimisers,
+schedulers, epoch) resumes bit-exactly.
 """
 
 from __future__ import annotations
@@ -486,7 +487,8 @@ class Trainer:
         gen = torch.Generator().manual_seed(self.config.seed)
         for i in range(0, len(audio), 256):
             a, h, _, _, _ = self._batch_inputs(audio[i:i + 256], motion[i:i + 256], train=False)
-            noise = torch.randn(self.model.noise_shape((a.shape[0], self.config.segment_windows)), generator=gen).to(self.device) \
+            shape = self.model.noise_shape((a.shape[0], self.config.segment_windows))
+            noise = torch.randn(shape, generator=gen).to(self.device) \
                 if self.model.refiner is not None else None
             out = self.model(a, h, noise)[0]
             preds.append(self.norm.motion_units(out.reshape(a.shape[0], -1, self.cfg.motion_dim)).cpu())

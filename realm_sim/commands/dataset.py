@@ -108,7 +108,8 @@ def format_agreement(a: dict) -> str:
     lines = [f"{a['clips']} clips",
              f"pause onsets found in the WAV within {tol}: {pct(a['pause_onsets']['recovered'])} "
              f"of {a['pause_onsets']['cues']}",
-             f"emphasis cues inside their word's audio: {pct(a['emphasis']['inside_word'])} of {a['emphasis']['words']}"]
+             f"emphasis cues inside their word's audio: {pct(a['emphasis']['inside_word'])} "
+             f"of {a['emphasis']['words']}"]
     for kind, r in a["reactions"].items():
         lines.append(f"{kind}: reaction onset at the stated lag {tol}: {pct(r['onset_at_lag'])} "
                      f"of {r['answered_cues']} answered cues")
