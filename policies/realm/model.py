@@ -22,6 +22,8 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
+from policies.realm.events import EventStatistics
+
 PRESET_DIMS = {  # preset -> (audio feature dim, expression dim, pose dim)
     "robot": (81, 52, 3),  # 80 log-mel + log energy; 52 ARKit blendshapes; head pitch/yaw/roll (rad)
     "vico": (768, 64, 6),  # wav2vec2; Deep3DFaceRecon expression; rotation + translation
@@ -444,7 +446,6 @@ class RealmGenerator(nn.Module):
 
     def __init__(self, cfg: RealmConfig):
         super().__init__()
-        from policies.realm.events import EventStatistics
         self.cfg = cfg
         self.coarse = CoarseModel(cfg)
         self.refiner = Refinement(cfg) if cfg.refinement else None
