@@ -177,6 +177,12 @@ def pitch_hz(samples: np.ndarray, sample_rate_hz: float, fps: float, frames: int
     return out
 
 
+def resample(samples: np.ndarray, from_hz: float, to_hz: float) -> np.ndarray:
+    """Samples at `from_hz` brought to `to_hz` (polyphase, `scipy.signal.resample_poly`); unchanged if equal."""
+    rate = Fraction(to_hz).limit_denominator(10**6) / Fraction(from_hz).limit_denominator(10**6)
+    return samples if rate == 1 else scipy.signal.resample_poly(samples, rate.numerator, rate.denominator)
+
+
 def resample_to_frames(values: np.ndarray, times_s: np.ndarray, fps: float, frames: int) -> np.ndarray:
     """Linearly interpolate rows given at `times_s` to the frame times (k + 0.5) / fps."""
     t = (np.arange(frames) + 0.5) / fps
@@ -207,8 +213,7 @@ def wav2vec2_features(samples: np.ndarray, sample_rate_hz: float, fps: float,
     samples = np.asarray(samples, dtype=np.float32)
     if frames is None:
         frames = frames_for_samples(len(samples), sample_rate_hz, fps)
-    rate = Fraction(WAV2VEC_RATE_HZ) / Fraction(sample_rate_hz).limit_denominator(10**6)
-    x = samples if rate == 1 else scipy.signal.resample_poly(samples, rate.numerator, rate.denominator)
+    x = resample(samples, sample_rate_hz, WAV2VEC_RATE_HZ)
     x = ((x - x.mean()) / np.sqrt(x.var() + 1e-7)).astype(np.float32)
     x = np.pad(x, (0, max(0, 400 - len(x))))  # at least one receptive field
     try:

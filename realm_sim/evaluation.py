@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from realm_sim import constants, detectors, metrics
+from realm_sim import detectors, metrics, synth
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, load_motion_npz
@@ -114,10 +114,6 @@ def evaluate(paired: PairedSet) -> dict:
     return _json_safe(report)
 
 
-# Each reaction type: (the cues that can trigger it, its channel as (block, column), the sign of its rise).
-REACTIONS = {"nod": (("pause_onset", "emphasis"), ("head", 0), -1.0),
-             "brow_raise": (("emphasis",), ("blendshapes", constants.ARKIT_BLENDSHAPES.index("browInnerUp")), 1.0),
-             "smile": (("laughter",), ("blendshapes", constants.ARKIT_BLENDSHAPES.index("mouthSmileLeft")), 1.0)}
 RESPONSE_FRAMES = 20  # a cue's response: the largest rise within this many frames after it
 RANDOM_FRAMES_PER_CLIP = 200
 
@@ -139,7 +135,8 @@ def reaction_response(paired: PairedSet, seed: int = 0) -> dict:
     """
     rng = np.random.default_rng(seed)
     out = {}
-    for kind, (cue_types, (block, column), sign) in REACTIONS.items():
+    for kind, (block, column, sign) in synth.REACTION_CHANNELS.items():
+        cue_types = synth.CUES_OF_REACTION[kind]
         sums = {"pred": [], "gt": []}
         courses = {"pred": [], "gt": []}
         random = {"pred": [], "gt": []}

@@ -22,6 +22,30 @@ from realm_sim.atomic import load_npz, save_npz
 from realm_sim.errors import InputError
 
 
+# (yaw sign, pitch sign) of each eyeLook blendshape; yaw + = to the face's left, pitch + = up; the eyes move together
+GAZE_CHANNELS = {
+    "eyeLookOutLeft": (1, 0), "eyeLookInRight": (1, 0), "eyeLookInLeft": (-1, 0), "eyeLookOutRight": (-1, 0),
+    "eyeLookUpLeft": (0, 1), "eyeLookUpRight": (0, 1), "eyeLookDownLeft": (0, -1), "eyeLookDownRight": (0, -1)}
+
+
+def gaze_angles(expression: np.ndarray) -> np.ndarray:
+    """(yaw, pitch), T x 2, from the eyeLook blendshapes: the mean of each eye's signed pair."""
+    x = np.asarray(expression, np.float64)
+    out = np.zeros((len(x), 2))
+    for name, signs in GAZE_CHANNELS.items():
+        out += 0.5 * np.outer(x[:, constants.ARKIT_BLENDSHAPES.index(name)], signs)
+    return out
+
+
+def gaze_blendshapes(angles: np.ndarray) -> np.ndarray:
+    """The eyeLook blendshapes (T x 8 columns of the 52, others 0) that show gaze (yaw, pitch), T x 52."""
+    out = np.zeros((len(angles), len(constants.ARKIT_BLENDSHAPES)))
+    for name, (s_yaw, s_pitch) in GAZE_CHANNELS.items():
+        column = constants.ARKIT_BLENDSHAPES.index(name)
+        out[:, column] = np.clip(s_yaw * angles[:, 0] + s_pitch * angles[:, 1], 0.0, 1.0)
+    return out
+
+
 @dataclass
 class FaceMotion:
     """T frames of face motion at `fps`: expression (blendshapes for the robot preset) and pose."""

@@ -26,7 +26,6 @@ import collections
 import contextlib
 import json
 from dataclasses import asdict, dataclass
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +34,7 @@ import scipy.signal
 from realm_sim import audio, constants, sentences, speech
 from realm_sim.atomic import atomic_path, output_folder
 from realm_sim.errors import InputError
-from realm_sim.motion import FaceMotion, save_motion_npz
+from realm_sim.motion import GAZE_CHANNELS, FaceMotion, gaze_blendshapes, save_motion_npz
 
 GENERATOR_VERSION = 2  # 2: the speech speaker (the default), silence and noise stretches
 SAMPLE_RATE_HZ = 16000
@@ -320,11 +319,6 @@ def phrase_ssml(phrase: sentences.Phrase, emphasis: int | None, hesitations_ms: 
     return f'<speak>{" ".join(parts)}{closing}</speak>'
 
 
-def _resample(x: np.ndarray, from_hz: int, to_hz: int) -> np.ndarray:
-    ratio = Fraction(to_hz, from_hz)
-    return scipy.signal.resample_poly(x, ratio.numerator, ratio.denominator).astype(np.float64)
-
-
 def _draw_phrase(rng: np.random.Generator, spk: SpeechSpeaker) -> dict:
     """What a phrase will say: its words, up to three words to try emphasising (none for a plain phrase),
     hesitations and the synthesiser seed."""
@@ -348,7 +342,7 @@ def _say(spk: SpeechSpeaker, plan: dict, emphasis: int | None, sr: int) -> dict 
         return None
     scale = sr / u.sample_rate_hz
     end = u.marks["end"] * scale
-    x = _resample(u.samples, u.sample_rate_hz, sr)[:int(np.ceil(end + END_FADE_S * sr))]
+    x = audio.resample(u.samples, u.sample_rate_hz, sr).astype(np.float64)[:int(np.ceil(end + END_FADE_S * sr))]
     x[int(np.ceil(end)):] *= np.linspace(1.0, 0.0, len(x) - int(np.ceil(end)))
     said = {"audio": x, "end": end, "text": " ".join(p.words) + p.ending, "emphasis": None}
     if emphasis is not None:
@@ -545,11 +539,8 @@ def _gaze(rng: np.random.Generator, frames: int, fps: float, spread: float, out:
         gaze[k:nxt] = target + (new - target) * ramp
         target, k = new, nxt
     gaze += 0.03 * _smooth_noise(rng, frames, fps, 0.5, 2)
-    yaw, pitch = gaze[:, 0], gaze[:, 1]
-    out[:, B["eyeLookOutLeft"]] = out[:, B["eyeLookInRight"]] = np.clip(yaw, 0, 1)
-    out[:, B["eyeLookInLeft"]] = out[:, B["eyeLookOutRight"]] = np.clip(-yaw, 0, 1)
-    out[:, B["eyeLookUpLeft"]] = out[:, B["eyeLookUpRight"]] = np.clip(pitch, 0, 1)
-    out[:, B["eyeLookDownLeft"]] = out[:, B["eyeLookDownRight"]] = np.clip(-pitch, 0, 1)
+    columns = [B[name] for name in GAZE_CHANNELS]
+    out[:, columns] = gaze_blendshapes(gaze)[:, columns]
 
 
 def _blink(rng: np.random.Generator, start_s: float, duration_s: float, base: float) -> dict:
@@ -612,6 +603,12 @@ def blink_schedule(rng: np.random.Generator, rate_bpm: float, duration_s: float,
 # (motion block, column in that block, sign); a nod dips the head's pitch.
 REACTION_CHANNELS = {"brow_raise": ("expression", B["browInnerUp"], 1.0),
                      "smile": ("expression", B["mouthSmileLeft"], 1.0), "nod": ("pose", 0, -1.0)}
+# The reactions each cue type may trigger, with the weight of the listener's reactivity for each.
+REACTIONS_TO_CUE = {"pause_onset": (("nod", 0.85),), "emphasis": (("nod", 1.0), ("brow_raise", 0.8)),
+                    "laughter": (("smile", 1.1),)}
+# The cue types that can trigger each reaction.
+CUES_OF_REACTION = {reaction: tuple(cue for cue, pairs in REACTIONS_TO_CUE.items() if reaction in dict(pairs))
+                    for reaction in REACTION_CHANNELS}
 # Every blendshape that `listener_motion` moves in a brow raise or a smile.
 REACTING_BLENDSHAPES = ("browInnerUp", "browOuterUpLeft", "browOuterUpRight", "eyeWideLeft", "eyeWideRight",
                         "mouthSmileLeft", "mouthSmileRight", "cheekSquintLeft", "cheekSquintRight", "eyeSquintLeft",
@@ -631,9 +628,7 @@ def listener_motion(rng: np.random.Generator, lst: Listener, cues: list[tuple[in
     x[:, [B["browDownLeft"], B["browDownRight"]]] = 0.05 + 0.02 * _smooth_noise(rng, frames, fps, 0.3, 1)
     reactions, tied_s = [], []
     for i, (c, kind) in enumerate(cues):
-        wanted = {"pause_onset": [("nod", 0.85)], "emphasis": [("nod", 1.0), ("brow_raise", 0.8)],
-                  "laughter": [("smile", 1.1)]}[kind]
-        for reaction, weight in wanted:
+        for reaction, weight in REACTIONS_TO_CUE[kind]:
             if rng.random() >= min(1.0, lst.reactivity * weight):
                 continue
             lag = lag_frames + int(rng.choice([-1, 0, 0, 1]))
@@ -913,9 +908,6 @@ def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool =
 
 # --- the truth checked against the signals -------------------------------------------------------
 
-REACTION_ONSET_BLOCKS = {"nod": ("head", None), "brow_raise": ("blendshapes", B["browInnerUp"]),
-                         "smile": ("blendshapes", B["mouthSmileLeft"])}
-
 
 def truth_agreement(root: str | Path, tolerance_frames: int = 1) -> dict:
     """How well every clip's truth.json agrees with its WAV and listener motion, read by the shared detectors.
@@ -925,7 +917,7 @@ def truth_agreement(root: str | Path, tolerance_frames: int = 1) -> dict:
     - emphasis (speech speaker): share of emphasised words whose cue time lies inside the word's span
       from the synthesiser's events (after its stressed vowel's onset) and on a sounding frame of the WAV;
     - reactions, per type: share of answered cues followed by a reaction onset of that type's channel
-      (`detectors.reaction_onsets`) at the reaction's stated lag, +-`tolerance_frames`.
+      (REACTION_CHANNELS, `detectors.reaction_onsets`) at the reaction's stated lag, +-`tolerance_frames`.
     """
     from realm_sim import detectors
     from realm_sim.motion import load_motion_npz
@@ -933,7 +925,7 @@ def truth_agreement(root: str | Path, tolerance_frames: int = 1) -> dict:
     root = Path(root)
     pauses = [0, 0]
     emphasis = [0, 0]
-    reactions: dict[str, list[int]] = {k: [0, 0] for k in REACTION_ONSET_BLOCKS}
+    reactions: dict[str, list[int]] = {k: [0, 0] for k in REACTION_CHANNELS}
     clips = sorted(root.glob("*/*/truth.json"))
     if not clips:
         raise InputError(f"{root}: no */*/truth.json (not a synthetic benchmark)")
@@ -952,9 +944,8 @@ def truth_agreement(root: str | Path, tolerance_frames: int = 1) -> dict:
                 t = word["frame"] / listener.fps
                 emphasis[0] += bool(word["stress_s"] <= t < word["end_s"] and sounding[word["frame"]])
                 emphasis[1] += 1
-        onsets = {kind: detectors.reaction_onsets(getattr(listener, block) if column is None
-                                                  else getattr(listener, block)[:, column])
-                  for kind, (block, column) in REACTION_ONSET_BLOCKS.items()}
+        onsets = {kind: detectors.reaction_onsets(getattr(listener, block)[:, column])
+                  for kind, (block, column, _) in REACTION_CHANNELS.items()}
         for r in truth["reactions"]:
             cue = truth["cues"][r["cue"]]["frame"]
             o = onsets[r["type"]]

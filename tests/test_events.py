@@ -5,7 +5,7 @@ import pytest
 
 from realm_sim import constants, detectors, evaluation, synth
 from realm_sim.datasets import open_dataset
-from realm_sim.motion import FaceMotion
+from realm_sim.motion import GAZE_CHANNELS, FaceMotion
 from policies.realm import events
 
 BLINK = constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")
@@ -33,7 +33,7 @@ def test_events_fitted_on_data_take_blinks_and_fixations_out_of_the_motion(bench
         assert abs(onsets[:, events.BLINK].sum() - truth_blinks) <= 1
         left = detectors.detect_blinks(detectors.eye_openness_from_blendshapes(rest), 30.0)
         assert len(left) <= 0.1 * truth_blinks and all(d < 0.1 for _, d in left)  # the template's misfit only
-        gaze = [constants.ARKIT_BLENDSHAPES.index(n) for n in events.GAZE_CHANNELS]
+        gaze = [constants.ARKIT_BLENDSHAPES.index(n) for n in GAZE_CHANNELS]
         assert np.var(rest[:, gaze]) < 0.3 * np.var(x[:, gaze])  # the fixations held most of the gaze's variance
 
 

@@ -23,36 +23,16 @@ import torch
 from torch import nn
 
 from realm_sim import constants, detectors
+from realm_sim.motion import gaze_angles, gaze_blendshapes
 
 B = {name: i for i, name in enumerate(constants.ARKIT_BLENDSHAPES)}
 BLINK_CHANNELS = (B["eyeBlinkLeft"], B["eyeBlinkRight"])
-GAZE_CHANNELS = {  # (yaw sign, pitch sign) per eyeLook blendshape; yaw + = to the face's left, pitch + = up
-    "eyeLookOutLeft": (1, 0), "eyeLookInRight": (1, 0), "eyeLookInLeft": (-1, 0), "eyeLookOutRight": (-1, 0),
-    "eyeLookUpLeft": (0, 1), "eyeLookUpRight": (0, 1), "eyeLookDownLeft": (0, -1), "eyeLookDownRight": (0, -1)}
 BLINK, GAZE = 0, 1  # event types, in the order of the decoder's hazard outputs
 TEMPLATE_FRAMES = 20  # the blink template covers the onset frame and 19 after it
 ONSET_LEAD_FRAMES = 2  # a blink's onset: this many frames before eyeBlink crosses 0.5
 SACCADE_THRESHOLD = 0.04  # gaze-angle jump per frame that is a gaze shift (blendshape units)
 MIN_FIXATION_FRAMES = 12  # a gaze shift does not follow another within this many frames
 RAMP_FRAMES = 2
-
-
-def gaze_angles(expression: np.ndarray) -> np.ndarray:
-    """(yaw, pitch), T x 2, from the eyeLook blendshapes: the mean of each eye's signed pair."""
-    x = np.asarray(expression, np.float64)
-    out = np.zeros((len(x), 2))
-    for name, (s_yaw, s_pitch) in GAZE_CHANNELS.items():
-        out[:, 0] += 0.5 * s_yaw * x[:, B[name]]
-        out[:, 1] += 0.5 * s_pitch * x[:, B[name]]
-    return out
-
-
-def gaze_blendshapes(angles: np.ndarray) -> np.ndarray:
-    """The eyeLook blendshapes (T x 8 columns of the 52, others 0) that show gaze (yaw, pitch), T x 52."""
-    out = np.zeros((len(angles), len(constants.ARKIT_BLENDSHAPES)))
-    for name, (s_yaw, s_pitch) in GAZE_CHANNELS.items():
-        out[:, B[name]] = np.clip(s_yaw * angles[:, 0] + s_pitch * angles[:, 1], 0.0, 1.0)
-    return out
 
 
 def blink_onsets(expression: np.ndarray, fps: float) -> np.ndarray:

@@ -148,7 +148,8 @@ class RealmPolicy(Policy):
         """Audio (K*W x F) with the P context windows before the first: its first frame repeated."""
         return torch.cat([audio[:1].expand(self.cfg.speaker_context_windows * self.cfg.window, -1), audio])
 
-    def to_motion(self, motion: torch.Tensor, gate: torch.Tensor | None, events: np.ndarray | None = None) -> FaceMotion:
+    def to_motion(self, motion: torch.Tensor, gate: torch.Tensor | None,
+                  events: np.ndarray | None = None) -> FaceMotion:
         """Data units, plus the sampled events' contributions (T x d_x, data units) when given; robot
         blendshapes clipped to their defined range [0, 1]."""
         m = self.norm.motion_units(motion).double().numpy()
@@ -163,10 +164,14 @@ class RealmPolicy(Policy):
         return FaceMotion(x, r, self.fps, names=self.names or tuple(f"exp{i}" for i in range(d_x)),
                           gate=None if gate is None else gate.double().numpy())
 
-    def generate(self, speaker_features: np.ndarray, fps: float | None = None, history: FaceMotion | None = None,
-                 seed: int = 0) -> FaceMotion:
+    def check_fps(self, fps: float | None) -> None:
+        """Refuse features at another frame rate than the checkpoint's (None: not given)."""
         if fps is not None and abs(float(fps) - self.fps) > 1e-6:
             raise InputError(f"{self.source}: checkpoint runs at {self.fps} fps, the features are at {fps} fps")
+
+    def generate(self, speaker_features: np.ndarray, fps: float | None = None, history: FaceMotion | None = None,
+                 seed: int = 0) -> FaceMotion:
+        self.check_fps(fps)
         audio, t = self.audio_tensor(speaker_features)
         hist = self.history_tensor(history)
         noise = window_noise(self.model, audio.shape[0] // self.cfg.window, seed)
@@ -179,8 +184,7 @@ class RealmPolicy(Policy):
     def generate_coarse(self, speaker_features: np.ndarray, fps: float | None = None,
                         history: FaceMotion | None = None) -> FaceMotion:
         """The coarse pathway's output alone (no refinement, no events): what stage I learnt, deterministic."""
-        if fps is not None and abs(float(fps) - self.fps) > 1e-6:
-            raise InputError(f"{self.source}: checkpoint runs at {self.fps} fps, the features are at {fps} fps")
+        self.check_fps(fps)
         audio, t = self.audio_tensor(speaker_features)
         coarse, gate, _, _ = self.model.coarse(self.lead(audio)[None], self.history_tensor(history)[None])
         return self.to_motion(coarse[0].reshape(-1, self.cfg.motion_dim)[:t],

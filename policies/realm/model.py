@@ -324,10 +324,13 @@ def _trace(module: nn.Module, *example: torch.Tensor):
     """`module` traced (torch.jit.trace) and frozen for inference: the same operations as its forward, with
     the weights folded in as constants, and a few microseconds less per op than eager, which at 16 rows
     is most of the cost. The traced graph is derived from the module, never written by hand."""
+    modes = [(m, m.training) for m in module.modules()]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # TorchScript's deprecation and tracer warnings
-        traced = torch.jit.trace(module.eval(), example, check_trace=False)
-        return torch.jit.freeze(traced)
+        traced = torch.jit.freeze(torch.jit.trace(module.eval(), example, check_trace=False))
+    for m, training in modes:  # tracing needs eval mode (no dropout); every module keeps its own
+        m.train(training)
+    return traced
 
 
 def _cached(module: nn.Module, build):
@@ -380,6 +383,12 @@ class CoarseModel(nn.Module):
         out = (1.0 - self.cfg.rest_pull) * history[:, -1:, :] + torch.cat([d_x, d_r], dim=-1)
         return out, gate, hazards
 
+    def encode_speaker(self, audio: torch.Tensor) -> torch.Tensor:
+        """E_A of every window's speaker context: audio B x (P+K)W x F -> B x K x (P+1)W x D."""
+        windows = context_windows(audio, self.cfg)
+        b, k = windows.shape[:2]
+        return self.speaker(windows.flatten(0, 1)).reshape(b, k, self.cfg.context_frames, -1)
+
     def forward(self, audio: torch.Tensor, history: torch.Tensor):
         """Window-by-window rollout over K windows, each conditioned on the previous coarse window.
 
@@ -388,11 +397,9 @@ class CoarseModel(nn.Module):
         B x K x W (or None), the speaker encoding of each window's own frames B x K x W x D and event-hazard
         logits B x K x W x N_EVENTS (or None).
         """
-        windows = context_windows(audio, self.cfg)
-        b, k = windows.shape[:2]
-        speaker = self.speaker(windows.flatten(0, 1)).reshape(b, k, self.cfg.context_frames, -1)
+        speaker = self.encode_speaker(audio)
         motion, gates, hazards = [], [], []
-        for i in range(k):
+        for i in range(speaker.shape[1]):
             history, gate, hazard = self.step(speaker[:, i], history)
             motion.append(history)
             gates.append(gate)
@@ -478,17 +485,6 @@ class RealmGenerator(nn.Module):
         return self.refine(coarse, speaker, noise), coarse, gate, hazards
 
 
-class _EncodeWindows(nn.Module):
-    """Speaker encodings of K windows' contexts at once, K x (P+1)W x F -> K x (P+1)W x D (traced)."""
-
-    def __init__(self, coarse: CoarseModel):
-        super().__init__()
-        self.speaker = coarse.speaker
-
-    def forward(self, windows: torch.Tensor) -> torch.Tensor:
-        return self.speaker(windows)
-
-
 class _Step(nn.Module):
     """One window of the coarse pathway at batch 1, outputs as a tuple of tensors (traced)."""
 
@@ -522,7 +518,7 @@ class GeneratorEval:
         cfg, coarse = generator.cfg, generator.coarse
         dev = coarse.positions.device
         self.cfg, self.has_gate = cfg, cfg.gated_fusion
-        self.encode = _trace(_EncodeWindows(coarse), torch.zeros(2, cfg.context_frames, cfg.audio_dim, device=dev))
+        self.encode = _trace(coarse.speaker, torch.zeros(2, cfg.context_frames, cfg.audio_dim, device=dev))
         self.step = _trace(_Step(coarse), torch.zeros(cfg.context_frames, cfg.width, device=dev),
                            torch.zeros(cfg.window, cfg.motion_dim, device=dev))
         self.refine = None if generator.refiner is None else _trace(

@@ -39,7 +39,7 @@ from realm_sim import metrics
 from realm_sim.atomic import atomic_path, make_parent
 from realm_sim.errors import InputError
 from policies.realm.checkpoint import (Normalization, generator_payload, read_checkpoint, save_checkpoint)
-from policies.realm.model import Discriminator, RealmConfig, RealmGenerator, check_fits_in_memory, context_windows
+from policies.realm.model import Discriminator, RealmConfig, RealmGenerator, check_fits_in_memory
 
 LOG_COLUMNS = ("epoch", "stage", "lr", "seconds", "train_loss", "train_l1", "train_velocity", "train_boundary",
                "train_event", "train_adversarial", "train_discriminator", "val_l1_exp", "val_l1_pose", "val_fd_dfm_exp",
@@ -371,11 +371,6 @@ class Trainer:
             history = torch.where(neutral[:, None, None], self.norm.motion(torch.zeros_like(motion[:, :1])), history)
         return audio, history, motion[:, w:], motion[:, w - 1:w], seeded
 
-    def _current_speaker(self, audio: torch.Tensor) -> torch.Tensor:
-        """E_A of each window's own frames, (B K) x W x D, from audio B x (P+K)W x F."""
-        windows = context_windows(audio, self.cfg)
-        return self.model.coarse.speaker(windows.flatten(0, 1))[:, -self.cfg.window:]
-
     @torch.no_grad()
     def _freeze_coarse(self) -> torch.Tensor:
         """Stage II's input, computed once as the coarse pathway is frozen: its expression rolled out on every
@@ -438,7 +433,7 @@ class Trainer:
             else:
                 with torch.no_grad():
                     coarse = self.frozen_coarse[seeded.long().cpu(), index].to(self.device)
-                    speaker = self._current_speaker(audio)
+                    speaker = self.model.coarse.encode_speaker(audio)[:, :, -cfg.window:].flatten(0, 1)
                 w = cfg.window
                 noise = torch.randn(b * c.segment_windows, w, cfg.refine_channels, device=self.device)
                 delta = net(coarse.reshape(-1, w, d_x), speaker, noise)

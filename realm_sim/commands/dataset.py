@@ -139,7 +139,7 @@ def speak(args) -> int:
         if Path(path).exists() and not args.overwrite:
             raise InputError(f"{path}: file exists (pass --overwrite to replace it)")
     u = say(ssml, Voice.parse(args.voice, rate_wpm=args.rate_wpm, pitch=args.pitch), label=label)
-    samples = synth._resample(u.samples, u.sample_rate_hz, synth.SAMPLE_RATE_HZ)
+    samples = audio.resample(u.samples, u.sample_rate_hz, synth.SAMPLE_RATE_HZ)
     audio.save_wav(args.out, samples, synth.SAMPLE_RATE_HZ)
     if args.marks:
         synth.save_json(args.marks, {"marks_s": {k: v / u.sample_rate_hz for k, v in u.marks.items()},
