@@ -58,10 +58,11 @@ def fixations(expression: np.ndarray, shifts: np.ndarray) -> np.ndarray:
     return np.array([np.median(angles[min(a + RAMP_FRAMES, b - 1):b], axis=0) for a, b in zip(bounds, bounds[1:])])
 
 
-def fixation_course(levels: np.ndarray, shifts: np.ndarray, frames: int, start: np.ndarray | None = None) -> np.ndarray:
-    """Gaze angles T x 2 that hold each fixation from its shift on, reached in a RAMP_FRAMES ramp."""
+def fixation_course(levels: np.ndarray, shifts: np.ndarray, frames: int) -> np.ndarray:
+    """Gaze angles T x 2 that hold each fixation from its shift on, reached in a RAMP_FRAMES ramp (the first
+    from the clip's start)."""
     out = np.zeros((frames, 2))
-    current = np.zeros(2) if start is None else np.asarray(start, np.float64)
+    current = np.zeros(2)
     bounds = [0, *shifts.tolist(), frames]
     for n, (a, b) in enumerate(zip(bounds, bounds[1:])):
         target = levels[n]
