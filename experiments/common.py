@@ -164,6 +164,8 @@ def coarse_checkpoint(realm_ckpt: Path) -> Path:
         full = RealmPolicy.load(realm_ckpt)
         model = RealmGenerator(replace(full.cfg, refinement=False))
         model.coarse.load_state_dict(full.model.coarse.state_dict())
+        if model.events is not None:  # the fitted event shapes (blink template, fixations, reaction bases)
+            model.events.load_state_dict(full.model.events.state_dict())
         RealmPolicy(model.eval(), full.norm, full.preset, full.fps, list(full.names)).save(path)
     return path
 

@@ -316,7 +316,7 @@ class LiveView:
         self.url = f"rerun+http://127.0.0.1:{self.port}/proxy"
         self.stream = rr.RecordingStream("realm_sim_live")
         self.stream.set_log_time_enabled(False)
-        self.stream.set_sinks(rr.GrpcServerSink(bind_ip="127.0.0.1", port=self.port))
+        self.stream.set_sinks(rr.RelayServerSink(bind_ip="127.0.0.1", port=self.port))
         self.index = [twin.spec.index(n) for n in channels if n in twin.spec.names]
         self.names = [twin.spec.names[i] for i in self.index]
         self.renderer = FaceRenderer(twin, camera, *size)
