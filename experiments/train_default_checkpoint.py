@@ -2,7 +2,8 @@
 
 Usage:
     python experiments/train_default_checkpoint.py [--work runs/default_checkpoint] [--clips 96] [--seed 0]
-        [--eval-seed 1 --eval-clips 40] [--evaluate-only] [--asset OUT.pt --results OUT.json]
+        [--eval-seed 1 --eval-clips 80] [--evaluate-only] [--asset OUT.pt --results OUT.json]
+        [--model FIELD=VALUE ...] [--train FIELD=VALUE ...]
 
 Writes the training benchmark (the speech speaker, seed --seed) and the run folder under --work,
 copies the trained generator to assets/realm_robot.pt, then measures it as its user meets it, every
@@ -14,7 +15,9 @@ clip generated from the neutral face:
   held out of training, one after another);
 - the bundled speech (`assets/example_speech.wav`, truth unknown): nods after pauses, blinks per
   minute, drift; and whether two seeds blink at different times and one seed repeats its bytes.
-The figures and the training time go to experiments/results/default_checkpoint.json.
+The figures and the training time go to experiments/results/default_checkpoint.json. `--model` sets
+RealmConfig fields and `--train` TrainConfig fields (VALUE as JSON, e.g. `--model reaction_events=false`)
+to measure a change against the default: give it its own --work, --asset and --results.
 """
 
 from __future__ import annotations
@@ -45,11 +48,15 @@ from policies.realm.train import TrainConfig, Trainer  # noqa: E402
 # event sampler). Stage I fits with the squared error x10 (with the paper's L1 from the start the coarse
 # pathway does not learn the cue-locked reactions, docs/realm.md), the pose block's 5 times, at a stage-I
 # learning rate of 3e-4 (at 1e-3 the loss rose again after the warm-up and nothing reacted); rollouts of 8
-# windows start from the true history, its last frame repeated or the neutral face.
+# windows start from the true history, its last frame repeated or the neutral face. The event hazards'
+# cross-entropy weighs 30 (at 1 they stayed at the events' base rate for epochs; at 30 they learnt the
+# nods' timing in fewer epochs than at 10). Each sample's mel axis is warped by up to 10% (`voice_warp`),
+# so that the reactions carry over to voices the training never heard (docs/realm.md).
 DEFAULT_TRAINING = {"stage1_epochs": 22, "l1_finetune_epochs": 0, "stage2_epochs": 3, "stage2_lr": 1e-3,
                     "spectral_norm": True, "batch_size": 32, "stride_frames": 16, "segment_windows": 8,
                     "seed_history_prob": 0.3, "neutral_history_prob": 0.3, "reconstruction": "mse",
-                    "lambda_reconstruction": 10.0, "lambda_pose": 5.0, "stage1_lr": 3e-4}
+                    "lambda_reconstruction": 10.0, "lambda_pose": 5.0, "stage1_lr": 3e-4, "lambda_event": 30.0,
+                    "voice_warp": 0.1}
 BASELINES = {"mean_listener": {}, "nearest_neighbour": {}, "speaker_mirror": {},
              "sequence_regressor": {"epochs": 8, "hidden": 64, "window_frames": 128, "stride_frames": 32}}
 SILENCE_S, LONG_SPEECH_S = 20.0, 180.0
@@ -136,16 +143,26 @@ def main() -> int:
     parser.add_argument("--duration-s", type=float, nargs=2, default=(20.0, 40.0))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-seed", type=int, default=1)
-    parser.add_argument("--eval-clips", type=int, default=40)
+    parser.add_argument("--eval-clips", type=int, default=80)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--asset", default=str(ROOT / "assets" / "realm_robot.pt"))
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run in --work")
     parser.add_argument("--evaluate-only", action="store_true", help="measure --asset again and update --results")
     parser.add_argument("--results", default=str(ROOT / "experiments" / "results" / "default_checkpoint.json"))
+    parser.add_argument("--model", nargs="+", default=[], metavar="FIELD=VALUE",
+                        help="RealmConfig fields to change (VALUE as JSON)")
+    parser.add_argument("--train", nargs="+", default=[], metavar="FIELD=VALUE",
+                        help="TrainConfig fields to change (VALUE as JSON)")
     args = parser.parse_args()
+    try:
+        model, train = ({k: json.loads(v) for k, v in (item.split("=", 1) for item in items)}
+                        for items in (args.model, args.train))
+    except ValueError:
+        parser.error(f"--model and --train take FIELD=VALUE, VALUE as JSON: {' '.join(args.model + args.train)}")
     torch.set_num_threads(args.threads)
     work = Path(args.work)
-    data_dir, eval_dir, run_dir = work / "data", work / f"eval_seed{args.eval_seed}", work / "run"
+    data_dir, run_dir = work / "data", work / "run"
+    eval_dir = work / f"eval_seed{args.eval_seed}_{args.eval_clips}clips"
     start = time.perf_counter()
     if not (data_dir / "dataset.json").is_file():
         synth.generate_dataset(synth.SynthConfig(clips=args.clips, seed=args.seed,
@@ -158,7 +175,7 @@ def main() -> int:
     out = Path(args.results)
     result = json.loads(out.read_text()) if args.evaluate_only and out.is_file() else {}
     if not args.evaluate_only:
-        config = TrainConfig.from_dict({**DEFAULT_TRAINING, "seed": args.seed})
+        config = TrainConfig.from_dict({**DEFAULT_TRAINING, "seed": args.seed, "model": model, **train})
         train_start = time.perf_counter()
         trainer = Trainer(train_data, config, run_dir, resume=args.resume, threads=args.threads)
         trainer.run()
@@ -166,7 +183,7 @@ def main() -> int:
             shutil.copyfile(run_dir / "model.pt", tmp)
         result = {"data_seconds": round(data_s, 1), "train_seconds": round(time.perf_counter() - train_start, 1),
                   "threads": args.threads, "train_segments": len(trainer.train_data), "benchmark_clips": args.clips,
-                  "duration_s": list(args.duration_s), "training": DEFAULT_TRAINING,
+                  "duration_s": list(args.duration_s), "training": {**DEFAULT_TRAINING, **train},
                   "model": trainer.cfg.to_dict(), "checkpoint_bytes": Path(args.asset).stat().st_size}
     policy = RealmPolicy.load(args.asset)
     result.update({"eval_seed": args.eval_seed, "eval_clips": args.eval_clips,

@@ -1,4 +1,5 @@
-"""Audio front end: WAV reading and writing, per-video-frame log-mel and wav2vec2 features.
+"""Audio front end: WAV reading and writing (other formats decoded by ffmpeg), per-video-frame log-mel and
+wav2vec2 features.
 
 Frame k of a clip at `fps` takes its features from a window centred at (k + 0.5) / fps, and a clip
 of duration d has T = floor(d * fps) frames (DESIGN.md "Time"), so features line up with motion.
@@ -8,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
 import warnings
 from fractions import Fraction
 from pathlib import Path
@@ -28,6 +30,31 @@ WAV2VEC_RATE_HZ = 16000
 MIN_SAMPLE_RATE_HZ = 8000  # telephone speech; below it the log-mel bands above 4 kHz would be empty
 MAX_SAMPLE_RATE_HZ = 192000  # studio audio; the features' FFT windows grow with the rate
 _CHUNK_FRAMES = 2048  # frames per FFT batch (bounds memory on long clips)
+DECODE_RATE_HZ = 16000  # non-WAV audio is decoded to mono at this rate
+
+
+def load_audio(path: str | os.PathLike) -> tuple[np.ndarray, int]:
+    """A speaker recording: a WAV as `load_wav` reads it; any other file ffmpeg can read (mp3, m4a, flac,
+    the audio track of an mp4 ...) decoded by imageio-ffmpeg's ffmpeg to mono float32 at DECODE_RATE_HZ."""
+    path = Path(path)
+    if path.suffix.lower() == ".wav":
+        return load_wav(path)
+    if not path.is_file():
+        raise InputError(f"{path}: audio file not found")
+    import imageio_ffmpeg
+
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-v", "error", "-i", str(path), "-vn", "-ac", "1",
+           "-ar", str(DECODE_RATE_HZ), "-f", "f32le", "-"]
+    done = subprocess.run(cmd, capture_output=True)
+    if done.returncode != 0:
+        reason = done.stderr.decode(errors="replace").strip().splitlines()
+        raise InputError(f"{path}: ffmpeg cannot decode its audio ({reason[-1] if reason else 'no reason given'})")
+    samples = np.frombuffer(done.stdout, dtype="<f4").astype(np.float32)
+    if samples.size == 0:
+        raise InputError(f"{path}: no audio samples (a file without an audio track?)")
+    if not np.all(np.isfinite(samples)):
+        raise InputError(f"{path}: sample {int(np.argmin(np.isfinite(samples)))} is not finite")
+    return samples, DECODE_RATE_HZ
 
 
 def load_wav(path: str | os.PathLike) -> tuple[np.ndarray, int]:

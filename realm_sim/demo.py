@@ -150,7 +150,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     summary and (by default) a video: the face, and under it a strip half the face's height."""
     from realm_sim.render import FaceRenderer, VideoWriter, check_view, write_png  # first: picks the GL backend
 
-    from realm_sim.audio import audio_features, load_wav
+    from realm_sim.audio import audio_features, load_audio
     from realm_sim.grounding import ground
     from realm_sim.retarget import load_rules
     from realm_sim.runlog import COMMANDS_FILE, MOTION_FILE, SUMMARY_FILE, TRACKING_FILE, write_run
@@ -166,7 +166,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     # Every input first: a bad file fails here, in a second, not after minutes of work.
     with stages.time("load", bar=False):  # no bar: an input error stays one line
         check_writable(out, overwrite, "output folder")
-        samples, sample_rate = load_wav(audio_path)
+        samples, sample_rate = load_audio(audio_path)
         spec = load_spec(spec_path) if spec_path is not None else load_spec()
         rules = load_rules(rules_path, channels=spec.names) if rules_path is not None else None
         policy = load_policy_for_robot(checkpoint)
@@ -335,7 +335,7 @@ def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str |
 
     import mujoco
 
-    from realm_sim.audio import load_wav
+    from realm_sim.audio import load_audio
     from realm_sim.grounding import ground
     from realm_sim.sim import simulate
     from realm_sim.spec import load_spec
@@ -373,7 +373,7 @@ def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str |
         with tempfile.TemporaryDirectory(prefix="realm_sim_track_") as scratch:
             track = None
             if audio is not None:
-                track = write_audio_track(Path(scratch) / "track.wav", *load_wav(audio), frames, fps)
+                track = write_audio_track(Path(scratch) / "track.wav", *load_audio(audio), frames, fps)
             with VideoWriter(out_video, fps, width, height, audio=track) as writer:
                 for k in tqdm(range(frames), unit="frame", desc=desc, disable=not progress):
                     panels = []

@@ -129,9 +129,9 @@ class WavSource:
 
     @classmethod
     def from_file(cls, path: str | os.PathLike, chunk_s: float = CHUNK_S) -> "WavSource":
-        from realm_sim.audio import load_wav
+        from realm_sim.audio import load_audio
 
-        samples, rate = load_wav(path)
+        samples, rate = load_audio(path)
         return cls(samples, rate, chunk_s, name=str(path))
 
     @property

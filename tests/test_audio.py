@@ -105,3 +105,28 @@ def test_wav2vec2_features_from_a_tiny_random_model_on_disk(tmp_path):
     assert audio.wav2vec2_features(x, sr, fps, tmp_path / "w2v", frames=80).shape == (80, 32)
     with pytest.raises(InputError, match="nowhere"):
         audio.wav2vec2_features(x, sr, fps, tmp_path / "nowhere")
+
+
+def test_other_formats_are_decoded_by_ffmpeg_and_a_bad_one_names_the_file(tmp_path):
+    import subprocess
+
+    import imageio_ffmpeg
+
+    sr = 22050
+    t = np.arange(int(1.5 * sr)) / sr
+    tone = (0.5 * np.sin(2 * np.pi * 440.0 * t) * (t > 0.5)).astype(np.float32)  # silence, then a tone
+    wav = tmp_path / "talk.wav"
+    audio.save_wav(wav, tone, sr)
+    m4a = tmp_path / "talk.m4a"
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(wav), str(m4a)], check=True)
+    samples, rate = audio.load_audio(m4a)
+    assert rate == audio.DECODE_RATE_HZ and len(samples) == pytest.approx(1.5 * rate, abs=0.05 * rate)
+    half = len(samples) // 3
+    assert np.abs(samples[:half // 2]).max() < 0.05 and np.abs(samples[2 * half:]).max() > 0.3
+    assert np.array_equal(audio.load_audio(wav)[0], audio.load_wav(wav)[0])  # a WAV is read as before
+    bad = tmp_path / "talk.mp3"
+    bad.write_bytes(b"not audio at all")
+    with pytest.raises(InputError, match="talk.mp3: ffmpeg cannot decode"):
+        audio.load_audio(bad)
+    with pytest.raises(InputError, match="missing.ogg: audio file not found"):
+        audio.load_audio(tmp_path / "missing.ogg")

@@ -18,17 +18,23 @@ def bench(tmp_path_factory):
     return open_dataset(root)
 
 
+def motion_of(clip) -> np.ndarray:
+    return np.concatenate([clip.listener_motion.expression, clip.listener_motion.pose], axis=1)
+
+
 def test_events_fitted_on_data_take_blinks_and_fixations_out_of_the_motion(bench):
     clips = bench.clips("train")
     stats = events.EventStatistics()
-    stats.fit([c.listener_motion.expression for c in clips], 30.0)
+    stats.fit([motion_of(c) for c in clips], 30.0)
     template = stats.blink_template.numpy()
     assert template.shape == (events.TEMPLATE_FRAMES, 2) and 0.7 < template.max() < 1.0
     assert abs(template[0]).max() < 0.2 and abs(template[-1]).max() < 0.1  # starts and ends near the rest
     assert (stats.fixation_std.numpy() > 0.05).all()
     for clip in clips:
         x = clip.listener_motion.expression
-        rest, onsets = stats.decompose(x, 30.0)
+        rest, onsets = stats.decompose(motion_of(clip), 30.0)
+        assert onsets.shape == (len(x), 2) and np.array_equal(rest[:, 52:], clip.listener_motion.pose)
+        rest = rest[:, :52]
         truth_blinks = len(clip.truth["blinks"])
         assert abs(onsets[:, events.BLINK].sum() - truth_blinks) <= 1
         left = detectors.detect_blinks(detectors.eye_openness_from_blendshapes(rest), 30.0)
@@ -39,7 +45,7 @@ def test_events_fitted_on_data_take_blinks_and_fixations_out_of_the_motion(bench
 
 def test_sampler_is_seeded_and_the_same_window_by_window_as_at_once(bench):
     stats = events.EventStatistics()
-    stats.fit([c.listener_motion.expression for c in bench.clips("train")], 30.0)
+    stats.fit([motion_of(c) for c in bench.clips("train")], 30.0)
     logits = np.random.default_rng(0).normal(-3.5, 1.0, (160, 2))
     whole = events.EventSampler(stats, seed=3)(logits)
     sampler = events.EventSampler(stats, seed=3)
@@ -50,6 +56,52 @@ def test_sampler_is_seeded_and_the_same_window_by_window_as_at_once(bench):
     always = events.EventSampler(stats, seed=3)(np.full((200, 2), 50.0))  # hazard 1: one per refractory period
     found = detectors.detect_blinks(1.0 - always[:, BLINK], 30.0)
     assert len(found) == pytest.approx(200 / events.TEMPLATE_FRAMES, abs=1)
+
+
+def test_sampler_starts_events_at_the_predicted_rate(bench):
+    """The decoder predicts start probabilities; the sampler keeps their rate despite the refractory period."""
+    stats = events.EventStatistics()
+    stats.fit([motion_of(c) for c in bench.clips("train")], 30.0)
+    logit = lambda p: np.log(p / (1 - p))  # noqa: E731
+    steady = np.full((18000, 2), -50.0)
+    steady[:, events.BLINK] = logit(0.02)  # 360 blinks expected; drawn with p itself, 0.02 / (1 + 19 x 0.02): 260
+    found = detectors.detect_blinks(1.0 - events.EventSampler(stats, seed=0)(steady)[:, BLINK], 30.0)
+    assert len(found) == pytest.approx(360, rel=0.1)
+    spread = np.full((40 * 200, 2), -50.0)  # 200 pauses, each followed by one blink spread over 4 frames
+    for k in range(0, len(spread), 40):
+        spread[k:k + 4, events.BLINK] = logit(0.25)
+    found = detectors.detect_blinks(1.0 - events.EventSampler(stats, seed=0)(spread)[:, BLINK], 30.0)
+    assert len(found) >= 195  # drawn with p itself: 1 - 0.75^4, about 137
+
+
+def test_nods_are_found_fitted_taken_out_and_sampled(bench):
+    clips = bench.clips("train")
+    stats = events.EventStatistics(reactions=True)
+    stats.fit([motion_of(c) for c in clips], 30.0)
+    courses = np.tensordot(stats.bank(events.NOD), stats.basis(events.NOD), axes=1)[:, :, 0]
+    nod = courses.mean(axis=0)
+    assert np.radians(-8) < nod.min() < np.radians(-2) and abs(nod[0]) < 0.3 * abs(nod.min())  # a dip
+    dips = courses.min(axis=1)
+    assert np.percentile(dips, 10) < 1.5 * np.percentile(dips, 90) < 0  # nods of many sizes
+    left = total = 0
+    for clip in clips:
+        m = motion_of(clip)
+        rest, onsets = stats.decompose(m, 30.0)
+        assert onsets.shape == (len(m), 3) and np.array_equal(rest[:, 53:], m[:, 53:])  # yaw and roll stay
+        truth = np.array([r["frame"] for r in clip.truth["reactions"] if r["type"] == "nod"], np.int64)
+        found = np.flatnonzero(onsets[:, events.NOD])
+        assert len(found) == pytest.approx(len(truth), abs=1)  # the generator's nods, each
+        assert all(np.abs(found - f).min() <= 2 for f in truth)
+        left += len(events.reaction_onsets(rest, 30.0, events.REACTIONS[events.NOD]))
+        total += len(truth)
+    assert left <= 0.2 * total  # what the basis leaves
+    logits = np.full((300, 3), -50.0)
+    logits[[40, 200], events.NOD] = 50.0
+    out = events.EventSampler(stats, seed=0)(logits)
+    assert out.shape == (300, 55) and not np.any(out[:, :52])
+    pitch = out[:, 52]
+    assert pitch[40:64].min() < np.radians(-1) and pitch[200:224].min() < np.radians(-1)
+    assert not np.any(pitch[:40]) and not np.any(pitch[64:200]) and not np.any(out[:, 53:])
 
 
 def test_reaction_response_of_the_truth_is_one_and_of_a_still_face_zero(bench):

@@ -231,9 +231,6 @@ def test_default_checkpoint_stays_still_on_silence_and_seeds_move_its_blinks(def
     assert np.array_equal(a.expression, again.expression) and np.array_equal(a.pose, again.pose)
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (docs/realm.md, Default checkpoint): on an unseen speech benchmark "
-                   "the default checkpoint's cue-locked response is 81-106% of the truth's for smiles, 27-61% for "
-                   "brow raises and 2-4% for nods")
 def test_default_checkpoint_reacts_to_every_cue_type(default_checkpoint_run):
     _, clips, pred, _, _ = default_checkpoint_run
     response = evaluation.reaction_response(evaluation.PairedSet(

@@ -60,7 +60,7 @@ def test_fusion_is_causal_in_the_speaker_memory(context):
         changed[:, lead + t + 1:] += 5.0 * torch.randn_like(changed[:, lead + t + 1:])
         with torch.no_grad():
             c0, c1 = fusion.context(history, speaker), fusion.context(history, changed)
-            (z0, g0), (z1, g1) = fusion(history, speaker), fusion(history, changed)
+            (z0, g0, _), (z1, g1, _) = fusion(history, speaker), fusion(history, changed)
         assert torch.allclose(c0[:, :t + 1], c1[:, :t + 1], atol=1e-6)
         assert torch.allclose(z0[:, :t + 1], z1[:, :t + 1], atol=1e-6)
         assert torch.allclose(g0[:, :t + 1], g1[:, :t + 1], atol=1e-6)
@@ -93,7 +93,7 @@ def test_shifted_alibi_bias_and_its_switch(context):
 def test_gate_in_unit_interval_even_for_extreme_inputs():
     fusion = RealmGenerator(tiny()).coarse.fusion.eval()
     with torch.no_grad():
-        _, g = fusion(1e3 * torch.randn(4, 8, 32), 1e3 * torch.randn(4, 16, 32))
+        _, g, _ = fusion(1e3 * torch.randn(4, 8, 32), 1e3 * torch.randn(4, 16, 32))
     assert g.shape == (4, 8) and torch.isfinite(g).all() and (g >= 0).all() and (g <= 1).all()
 
 
@@ -103,7 +103,7 @@ def test_gated_fusion_off_removes_the_gate_from_the_graph():
     assert not any("gate" in name for name in m.state_dict())
     history, speaker = torch.randn(1, 8, 32), torch.randn(1, 16, 32)
     with torch.no_grad():
-        z, g = m.coarse.fusion(history, speaker)
+        z, g, _ = m.coarse.fusion(history, speaker)
         c = m.coarse.fusion.context(history, speaker)
     assert g is None and torch.equal(z, torch.cat([history, c], dim=-1))
     assert policy(tiny(gated_fusion=False)).generate(features(), 30.0).gate is None

@@ -241,3 +241,21 @@ def test_neutral_history_and_pose_weight_settings():
                          ({"lambda_pose": -1}, "lambda_pose must be >= 0")):
         with pytest.raises(InputError, match=message):
             TrainConfig(**bad)
+
+
+def test_voice_warp_moves_the_mel_bands_of_training_samples_only():
+    from policies.realm.train import warp_mel
+
+    bands = torch.arange(81.0).expand(2, 5, 81)
+    warped = warp_mel(bands, torch.tensor([1.0, 1.25]))
+    assert torch.equal(warped[0], bands[0])  # factor 1: unchanged
+    assert torch.allclose(warped[1, :, 10], torch.full((5,), 8.0)) and torch.equal(warped[1, :, 80], bands[1, :, 80])
+    config = TrainConfig(model=TINY, stage1_epochs=1, stage2_epochs=0, batch_size=8, stride_frames=8, voice_warp=0.1)
+    trainer = Trainer(toy_dataset(), config, progress=False)
+    audio, motion, _, _ = trainer.train_data.tensors
+    train_audio = trainer._batch_inputs(audio[:4], motion[:4], train=True)[0]
+    val_audio = trainer._batch_inputs(audio[:4], motion[:4], train=False)[0]
+    assert torch.equal(val_audio, trainer.norm.audio(audio[:4])) and not torch.equal(train_audio, val_audio)
+    assert torch.equal(train_audio[..., 80], val_audio[..., 80])  # the log energy stays
+    with pytest.raises(InputError, match=r"voice_warp must be in \[0, 1\]"):
+        TrainConfig(voice_warp=1.5)

@@ -6,11 +6,10 @@ repeated) and the W coarse frames before it (its own previous output; for the fi
 given history, its last frame repeated when shorter than W, or the neutral face). The coarse
 trajectory is what feeds back (the coarse pathway is trained on exactly that in stage I); the
 refinement adds each window's stochastic expression residual and never feeds back. The noise of
-window k is the k-th draw of a generator seeded with `seed`, and with the event sampler blinks and
-gaze shifts are drawn frame after frame from the decoder's hazards by an `events.EventSampler`
-seeded with `seed` too, so the same seed gives the same output in batch and in streaming mode. A
-tail shorter than W is generated from features padded with the last frame and cut; a clip shorter
-than one window is refused.
+window k is the k-th draw of a generator seeded with `seed`, and with the event sampler blinks, gaze
+shifts and nods are drawn frame after frame from the decoder's hazards by an `events.EventSampler`
+seeded with `seed` too, so the same seed gives the same output in batch and in streaming mode. A tail shorter than W is generated from features padded with the last frame and cut;
+a clip shorter than one window is refused.
 """
 
 from __future__ import annotations
@@ -47,7 +46,7 @@ def rollout(model: RealmGenerator, audio: torch.Tensor, history: torch.Tensor, n
     """Normalised audio ((P+K)W x F: P windows of context, then K windows) and history (W x d_m) -> motion,
     gate, event-hazard logits and coarse history, batch 1.
 
-    Returns motion K*W x d_m, gate K*W (or None), hazard logits K*W x N_EVENTS (or None) and the last W
+    Returns motion K*W x d_m, gate K*W (or None), hazard logits K*W x n_events (or None) and the last W
     coarse frames (the next history).
     """
     motion, gate, hazards, history = model.fast()(audio, history, noise)
@@ -150,13 +149,13 @@ class RealmPolicy(Policy):
 
     def to_motion(self, motion: torch.Tensor, gate: torch.Tensor | None,
                   events: np.ndarray | None = None) -> FaceMotion:
-        """Data units, plus the sampled events' contributions (T x d_x, data units) when given; robot
+        """Data units, plus the sampled events' contributions (T x d_m, data units) when given; robot
         blendshapes clipped to their defined range [0, 1]."""
         m = self.norm.motion_units(motion).double().numpy()
+        if events is not None:
+            m = m + events
         d_x = self.cfg.expression_dim
         x, r = m[:, :d_x], m[:, d_x:]
-        if events is not None:
-            x = x + events
         if self.preset == "robot":
             x = np.clip(x, 0.0, 1.0)
         if not (np.isfinite(x).all() and np.isfinite(r).all()):
@@ -176,7 +175,8 @@ class RealmPolicy(Policy):
         hist = self.history_tensor(history)
         noise = window_noise(self.model, audio.shape[0] // self.cfg.window, seed)
         motion, gate, hazards, _ = rollout(self.model, self.lead(audio), hist, noise)
-        events = None if hazards is None else EventSampler(self.model.events, seed)(hazards.numpy())
+        events = None if hazards is None else \
+            EventSampler(self.model.events, seed, self.cfg.motion_dim)(hazards.numpy())
         return self.to_motion(motion[:t], None if gate is None else gate[:t], None if events is None else events[:t])
 
 
@@ -213,7 +213,8 @@ class RealmStream:
         self.w = policy.cfg.window
         self.history = policy.history_tensor(history)
         self.gen = torch.Generator().manual_seed(int(seed))
-        self.events = None if policy.model.events is None else EventSampler(policy.model.events, seed)
+        self.events = None if policy.model.events is None else \
+            EventSampler(policy.model.events, seed, policy.cfg.motion_dim)
         self.context: torch.Tensor | None = None  # the normalised features of the P windows before the next
         ratio = Fraction(self.sr) / Fraction(policy.fps).limit_denominator(10**6)  # samples per frame
         self.period = ratio.denominator  # frames between sample-aligned frame boundaries

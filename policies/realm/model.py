@@ -22,7 +22,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from policies.realm.events import EventStatistics
+from policies.realm.events import REACTIONS, EventStatistics
 
 PRESET_DIMS = {  # preset -> (audio feature dim, expression dim, pose dim)
     "robot": (81, 52, 3),  # 80 log-mel + log energy; 52 ARKit blendshapes; head pitch/yaw/roll (rad)
@@ -35,8 +35,7 @@ CONFIG_MOST = {"speaker_layers": 64, "decoder_layers": 64, "window": 1024}  # up
 ARKIT_EXPRESSION_DIM = 52
 # The paper code's choices where the paper is silent: what a checkpoint written before these fields meant.
 PAPER_CODE_CHOICES = {"speaker_context_windows": 0, "decoder_queries": "learned", "rest_pull": 0.0,
-                      "event_sampler": False}
-N_EVENTS = 2  # blink, gaze shift (policies/realm/events.py)
+                      "event_sampler": False, "reaction_events": False}
 
 
 @dataclass(frozen=True)
@@ -72,6 +71,7 @@ class RealmConfig:
     decoder_queries: str = "memory"  # "memory": per-frame queries from Z plus learned ones (paper code: "learned")
     rest_pull: float = 0.1  # share of the last frame's deviation from the rest removed per window (paper code: 0)
     event_sampler: bool | None = None  # blinks and gaze shifts sampled as events (None: on for the robot preset)
+    reaction_events: bool | None = None  # nods sampled as events too (None, or no event_sampler: as event_sampler)
 
     def __post_init__(self):
         for f in fields(self):  # types and ranges first: a bad value must not reach a layer's constructor
@@ -87,6 +87,10 @@ class RealmConfig:
             object.__setattr__(self, "event_sampler", self.expression_dim == ARKIT_EXPRESSION_DIM)
         if not isinstance(self.event_sampler, bool):
             raise ValueError(f"event_sampler must be true, false or null, got {self.event_sampler!r}")
+        if self.reaction_events is None or not self.event_sampler:  # reactions are events of the event sampler
+            object.__setattr__(self, "reaction_events", self.event_sampler)
+        if not isinstance(self.reaction_events, bool):
+            raise ValueError(f"reaction_events must be true, false or null, got {self.reaction_events!r}")
         if self.event_sampler and self.expression_dim != ARKIT_EXPRESSION_DIM:
             raise ValueError(f"event_sampler needs the robot preset's {ARKIT_EXPRESSION_DIM} ARKit blendshapes, "
                              f"got expression_dim {self.expression_dim}")
@@ -272,19 +276,21 @@ class ReactiveFusion(nn.Module):
         return self.layer(history, speaker, memory_bias=self.bias)
 
     def forward(self, history: torch.Tensor, speaker: torch.Tensor):
-        """Z (B x W x 2D, [(1-g) E_H ; g C] per frame) and the gate g (B x W, None when off)."""
+        """Z (B x W x 2D, [(1-g) E_H ; g C] per frame), the gate g (B x W, None when off) and C (B x W x D)."""
         c = self.context(history, speaker)
         if self.gate is None:
-            return torch.cat([history, c], dim=-1), None
+            return torch.cat([history, c], dim=-1), None, c
         g = self.gate(c)
-        return torch.cat([(1 - g) * history, g * c], dim=-1), g.squeeze(-1)
+        return torch.cat([(1 - g) * history, g * c], dim=-1), g.squeeze(-1), c
 
 
 class ReactionDecoder(nn.Module):
     """Queries, 3 Transformer decoder layers over Z, 1 LSTM layer; expression, pose and event-hazard heads.
 
     Queries: W learned vectors, plus a projection of Z itself with `decoder_queries = "memory"`, so
-    that each output frame's query carries what the fusion found for that frame.
+    that each output frame's query carries what the fusion found for that frame. The blink and gaze
+    hazards read the LSTM's output; the reactions' (nods) read it with the fused context C of the same
+    frame (ungated): from the LSTM's output alone they stayed at the base rate for epochs (measured).
     """
 
     def __init__(self, cfg: RealmConfig):
@@ -300,14 +306,16 @@ class ReactionDecoder(nn.Module):
         for head in (self.expression_head, self.pose_head):  # start by (nearly) holding the last frame
             nn.init.zeros_(head.weight)
             nn.init.zeros_(head.bias)
-        self.event_head = nn.Linear(cfg.lstm_hidden, N_EVENTS) if cfg.event_sampler else None
-        if self.event_head is not None:  # start at about one event every 100 frames
-            nn.init.zeros_(self.event_head.weight)
-            nn.init.constant_(self.event_head.bias, -4.6)
+        self.event_head = nn.Linear(cfg.lstm_hidden, 2) if cfg.event_sampler else None  # blink, gaze shift
+        self.reaction_head = nn.Linear(cfg.lstm_hidden + cfg.width, len(REACTIONS)) if cfg.reaction_events else None
+        for head in (self.event_head, self.reaction_head):  # start at about one event every 100 frames
+            if head is not None:
+                nn.init.zeros_(head.weight)
+                nn.init.constant_(head.bias, -4.6)
 
-    def forward(self, z: torch.Tensor):
+    def forward(self, z: torch.Tensor, context: torch.Tensor):
         """Expression B x W x d_x and pose B x W x d_r (offsets from the pulled last history frame), and
-        event-hazard logits B x W x N_EVENTS (None without the event sampler)."""
+        event-hazard logits B x W x n_events (None without the event sampler), from Z and C."""
         b, w = z.shape[0], z.shape[1]
         memory = self.memory(z)
         y = self.queries[:w].expand(b, -1, -1)
@@ -317,6 +325,8 @@ class ReactionDecoder(nn.Module):
             y = layer(y, memory, causal=True)
         y, _ = self.lstm(y)
         hazards = None if self.event_head is None else self.event_head(y)
+        if self.reaction_head is not None:
+            hazards = torch.cat([hazards, self.reaction_head(torch.cat([y, context], dim=-1))], dim=-1)
         return self.expression_head(y), self.pose_head(y), hazards
 
 
@@ -378,8 +388,8 @@ class CoarseModel(nn.Module):
         None), event-hazard logits (or None). The decoder's outputs are offsets from the last history frame
         pulled `rest_pull` of the way back to the rest, so that nothing integrates window after window
         unless the decoder keeps pushing."""
-        z, gate = self.fusion(self.encode_history(history), speaker)
-        d_x, d_r, hazards = self.decoder(z)
+        z, gate, context = self.fusion(self.encode_history(history), speaker)
+        d_x, d_r, hazards = self.decoder(z, context)
         out = (1.0 - self.cfg.rest_pull) * history[:, -1:, :] + torch.cat([d_x, d_r], dim=-1)
         return out, gate, hazards
 
@@ -395,7 +405,7 @@ class CoarseModel(nn.Module):
         audio: B x (P+K)W x F (the P windows before the first window, then the K windows), history:
         B x W x d_m (the W frames before the first window). Returns coarse motion B x K x W x d_m, gate
         B x K x W (or None), the speaker encoding of each window's own frames B x K x W x D and event-hazard
-        logits B x K x W x N_EVENTS (or None).
+        logits B x K x W x n_events (or None).
         """
         speaker = self.encode_speaker(audio)
         motion, gates, hazards = [], [], []
@@ -456,7 +466,7 @@ class RealmGenerator(nn.Module):
         self.cfg = cfg
         self.coarse = CoarseModel(cfg)
         self.refiner = Refinement(cfg) if cfg.refinement else None
-        self.events = EventStatistics() if cfg.event_sampler else None
+        self.events = EventStatistics(cfg.reaction_events) if cfg.event_sampler else None
 
     def refine(self, coarse: torch.Tensor, speaker: torch.Tensor, noise: torch.Tensor | None) -> torch.Tensor:
         """Final motion from coarse motion (... x W x d_m): expression + Delta x, pose the same tensor."""
@@ -528,7 +538,7 @@ class GeneratorEval:
 
     def __call__(self, audio: torch.Tensor, history: torch.Tensor, noise: torch.Tensor | None):
         """Speaker features (P+K)W x F, history W x d_m and eps K x W x C (None without refinement) -> motion
-        K x W x d_m, gate K x W (None without gated fusion), event-hazard logits K x W x N_EVENTS (None
+        K x W x d_m, gate K x W (None without gated fusion), event-hazard logits K x W x n_events (None
         without the event sampler) and the last coarse window (the next history)."""
         windows = context_windows(audio[None], self.cfg)[0]
         speaker = self.encode(windows)

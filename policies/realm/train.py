@@ -7,7 +7,7 @@ Samples are segments of W history frames followed by K windows of W target frame
 training clips, with the speaker audio from P windows before the first target window (P =
 `speaker_context_windows`); each is rolled out window by window on the model's own coarse output, as
 at inference, from the true history, its last frame repeated, or the neutral face. With the event
-sampler the targets are the motion without its blinks and gaze fixations (`events.py`), and the
+sampler the targets are the motion without its blinks, gaze fixations and nods (`events.py`), and the
 decoder's event hazards are fitted to the events' onsets (binary cross-entropy, `lambda_event`).
 Losses are computed in data units with the paper's definitions (sums over dimensions, means over
 frames). Under `torchrun --nproc-per-node N` each process trains on its shard (DistributedSampler)
@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from realm_sim import metrics
 from realm_sim.atomic import atomic_path, make_parent
+from realm_sim.audio import FEATURE_DIM, N_MELS
 from realm_sim.errors import InputError
 from policies.realm.checkpoint import (Normalization, generator_payload, read_checkpoint, save_checkpoint)
 from policies.realm.model import Discriminator, RealmConfig, RealmGenerator, check_fits_in_memory
@@ -72,6 +73,7 @@ class TrainConfig:
     seed_history_prob: float = 0.5  # history = its last frame repeated, as at a clip's start
     neutral_history_prob: float = 0.0  # history = the neutral face (blendshapes 0, head straight), as `generate`
     lambda_event: float = 1.0  # weight of the event hazards' binary cross-entropy (event sampler only)
+    voice_warp: float = 0.0  # log-mel features: each sample's mel axis stretched by a factor in 1 +- this
     val_fraction: float = 0.1  # of train clips, when the data set has no "val" split
     seed: int = 0
 
@@ -104,25 +106,38 @@ class TrainConfig:
                 raise InputError(f"training config: {f.name} must be {bound}, got {value!r}")
 
 
-_FRACTIONS = ("warmup_fraction", "seed_history_prob", "neutral_history_prob", "val_fraction")
+_FRACTIONS = ("warmup_fraction", "seed_history_prob", "neutral_history_prob", "val_fraction", "voice_warp")
 _LEAST = {"segment_windows": 1, "stride_frames": 1, "batch_size": 1, "stage1_epochs": 0, "stage2_epochs": 0,
           "l1_finetune_epochs": 0, "stage1_lr": 0, "stage2_lr": 0, "finetune_lr": 0, "warmup_fraction": 0,
           "weight_decay": 0, "lambda_reconstruction": 0, "lambda_pose": 0, "lambda_velocity": 0, "lambda_boundary": 0,
           "lambda_adversarial": 0, "seed_history_prob": 0, "neutral_history_prob": 0, "lambda_event": 0,
-          "val_fraction": 0, "seed": 0}
+          "val_fraction": 0, "voice_warp": 0, "seed": 0}
 
 
 # -- data ------------------------------------------------------------------------------------
 def clip_arrays(clip, events=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Speaker features T x F, listener motion T x d_m (without its events when `events` is given) and the
-    events' onsets T x N_EVENTS (T x 0 without)."""
+    events' onsets T x n_events (T x 0 without)."""
     m = clip.listener_motion
-    x = np.asarray(m.expression, np.float64)
-    onsets = np.zeros((len(x), 0), np.float32)
+    motion = np.concatenate([np.asarray(m.expression, np.float64), np.asarray(m.pose, np.float64)], axis=1)
+    onsets = np.zeros((len(motion), 0), np.float32)
     if events is not None:
-        x, onsets = events.decompose(x, m.fps)
-    return (np.asarray(clip.speaker_features, np.float32),
-            np.concatenate([x, np.asarray(m.pose)], axis=1).astype(np.float32), onsets)
+        motion, onsets = events.decompose(motion, m.fps)
+    return np.asarray(clip.speaker_features, np.float32), motion.astype(np.float32), onsets
+
+
+def warp_mel(features: torch.Tensor, factor: torch.Tensor) -> torch.Tensor:
+    """Log-mel features B x T x 81 with each sample's 80 bands resampled at band k / factor (linear
+    interpolation, the edge bands held): a voice with its formants and harmonics moved up (factor > 1) or
+    down on the mel scale, as vocal-tract-length perturbation does. The log energy is kept."""
+    bands = torch.arange(N_MELS, device=features.device, dtype=features.dtype)
+    source = (bands[None, :] / factor[:, None]).clamp(0, N_MELS - 1)  # B x 80
+    low = source.floor().long().clamp(max=N_MELS - 2)
+    share = (source - low)[:, None, :]
+    index = lambda i: i[:, None, :].expand(-1, features.shape[1], -1)  # noqa: E731
+    mel = features[..., :N_MELS]
+    warped = mel.gather(2, index(low)) * (1 - share) + mel.gather(2, index(low + 1)) * share
+    return torch.cat([warped, features[..., N_MELS:]], dim=-1)
 
 
 def split_clips(dataset, val_fraction: float):
@@ -146,7 +161,7 @@ def fit_normalization(arrays) -> Normalization:
 def segments(arrays, window: int, k: int, stride: int, context_windows: int = 0):
     """Audio N x (P+K)W x F (P = `context_windows` windows before the first target window, the clip's
     first frame repeated before its start), motion N x (W + K W) x d_m (history then targets) and
-    onsets N x K W x N_EVENTS of the target frames, from (audio, motion, onsets) clip arrays."""
+    onsets N x K W x n_events of the target frames, from (audio, motion, onsets) clip arrays."""
     length = window * (k + 1)
     lead = context_windows * window
     audio, motion, onsets = [], [], []
@@ -232,12 +247,15 @@ class Trainer:
         except (ValueError, TypeError) as err:
             raise InputError(f"training config, model: {err}") from None
         check_clips(train + list(val), cfg)
+        if config.voice_warp > 0 and cfg.audio_dim != FEATURE_DIM:
+            raise InputError(f"training config: voice_warp needs log-mel features ({FEATURE_DIM}-d), "
+                             f"the data has {cfg.audio_dim}-d speaker features")
         self.cfg = cfg
         self.total = config.stage1_epochs + config.l1_finetune_epochs + (config.stage2_epochs if cfg.refinement else 0)
         torch.manual_seed(config.seed)
         self.model = RealmGenerator(cfg)
         if self.model.events is not None:
-            self.model.events.fit([c.listener_motion.expression for c in train], self.fps)
+            self.model.events.fit([clip_arrays(c)[1] for c in train], self.fps)
         self.model = self.model.to(self.device)
         arrays = [clip_arrays(c, self.model.events) for c in train]
         self.norm = fit_normalization(arrays).to(self.device)
@@ -358,7 +376,10 @@ class Trainer:
         units, and which samples' history is their last frame repeated (B, bool). A share of the histories
         (`neutral_history_prob`) is the neutral face, as `generate` starts without a history."""
         w = self.cfg.window
-        audio = self.norm.audio(audio.to(self.device))
+        audio = audio.to(self.device)
+        if train and self.config.voice_warp > 0:
+            audio = warp_mel(audio, 1.0 + self.config.voice_warp * (2 * torch.rand(len(audio), device=self.device) - 1))
+        audio = self.norm.audio(audio)
         motion = motion.to(self.device)
         history = self.norm.motion(motion[:, :w])
         seeded = torch.full((len(history),), not train, device=self.device)

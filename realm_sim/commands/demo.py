@@ -19,7 +19,8 @@ from realm_sim.commands._types import seed
 
 def add_arguments(parser) -> None:
     parser.add_argument("--audio", type=Path, default=None,
-                        help="speaker WAV (default: the bundled example speech, assets/example_speech.wav)")
+                        help="speaker recording, WAV or any format ffmpeg reads (default: the bundled example "
+                             "speech, assets/example_speech.wav)")
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="run folder (default: runs/demo)")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="policy checkpoint (default: REALM's robot checkpoint in assets/)")

@@ -20,7 +20,7 @@ from realm_sim.errors import InputError
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--audio", help="speaker WAV (single-clip mode)")
+    parser.add_argument("--audio", help="speaker recording: WAV, or any format ffmpeg reads (single-clip mode)")
     parser.add_argument("--data", help="data set folder (batch mode)")
     parser.add_argument("--split", help="split to generate in batch mode (default test)")
     parser.add_argument("--out", required=True, help="output .npz (single clip) or folder (batch)")
@@ -69,7 +69,7 @@ def run(args) -> int:
         raise InputError("--history is for one clip (--audio): batch mode seeds each clip with its first "
                          "ground-truth frame")
     if args.audio:
-        from realm_sim.audio import audio_features, load_wav
+        from realm_sim.audio import audio_features, load_audio
 
         out = motion_npz_path(args.out)
         if out.is_dir():
@@ -77,7 +77,7 @@ def run(args) -> int:
         if (out.exists() or out.is_symlink()) and not args.overwrite:
             raise InputError(f"{out}: exists (pass --overwrite to replace it)")
         policy = _policy(args)
-        samples, rate = load_wav(args.audio)
+        samples, rate = load_audio(args.audio)
         features = audio_features(samples, rate, policy.fps)
         history = load_motion_npz(args.history) if args.history else None
         if getattr(policy, "preset", "robot") != "robot":

@@ -27,7 +27,7 @@ from realm_sim.errors import InputError
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--audio", type=Path, help="speaker WAV, streamed at its real rate")
+    src.add_argument("--audio", type=Path, help="speaker recording (WAV, mp3, m4a, ...), streamed at its real rate")
     src.add_argument("--stdin-pcm", type=int, metavar="RATE", help="raw s16le mono PCM on standard input at RATE Hz")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="REALM robot-preset checkpoint (default: assets/realm_robot.pt)")

@@ -18,7 +18,8 @@ from realm_sim.errors import InputError
 def add_arguments(parser) -> None:
     parser.add_argument("motions", nargs="+", type=Path, metavar="MOTION", help="face-motion files")
     parser.add_argument("--labels", nargs="+", default=None, help="one label per motion (default: file names)")
-    parser.add_argument("--audio", type=Path, default=None, help="WAV to put on the video's audio track")
+    parser.add_argument("--audio", type=Path, default=None,
+                        help="audio (WAV, mp3, m4a, ...) to put on the video's audio track")
     parser.add_argument("--spec", type=Path, default=None, help="channel spec file")
     parser.add_argument("--rules", type=Path, default=None, help="retargeting rules file")
     parser.add_argument("--camera", default="front", help="scene camera (default: front)")
@@ -28,7 +29,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from realm_sim.audio import load_wav
+    from realm_sim.audio import load_audio
     from realm_sim.demo import check_writable, parse_size, render_panels
     from realm_sim.motion import read_face_motion
     from realm_sim.retarget import load_rules
@@ -42,7 +43,7 @@ def run(args) -> int:
     size = parse_size(args.size)
     check_writable(args.out, args.overwrite, "output video")
     if args.audio is not None:
-        load_wav(args.audio)  # a bad WAV fails now, not after the simulation
+        load_audio(args.audio)  # a bad audio file fails now, not after the simulation
     spec = load_spec(args.spec) if args.spec is not None else load_spec()
     rules = load_rules(args.rules, channels=spec.names) if args.rules is not None else None
     motions = [read_face_motion(p) for p in args.motions]
