@@ -255,7 +255,7 @@ class EventSampler:
         lead = len(self.past)
         t = len(p) - lead
         before = np.array([[p[lead + k - r + 1:lead + k, e].sum() for e, r in enumerate(self.refractory)]
-                           for k in range(t)]).reshape(t, -1)
+                           for k in range(t)]).reshape(t, len(self.refractory))
         hazards = p[lead:] / np.maximum(1.0 - before, p[lead:])  # given no start in the R - 1 frames before
         self.past = p[len(p) - lead:]
         u = self.uniform.random(hazards.shape)
