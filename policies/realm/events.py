@@ -8,8 +8,9 @@ motion (52 blendshapes, then head pitch, yaw, roll) is split into
   eyeBlink course around its onset (the *blink template*); gaze as a sequence of fixations, each held
   until the next gaze shift (a jump of the gaze angles of more than SACCADE_THRESHOLD in one frame),
   reached in a 2-frame ramp; and, with `reactions`, each nod (`REACTIONS`: a peak of the high-passed
-  reacting channel above a threshold) as its course over the reaction's channels from its onset, projected on the first BASIS_SIZE principal components of the data's courses (the
-  reaction's basis: one mean shape does not fit single and double nods);
+  reacting channel above a threshold) as its course over the reaction's channels from its onset,
+  projected on the first BASIS_SIZE principal components of the data's courses (the reaction's
+  basis: one mean shape does not fit single and double nods);
 - the rest, which the coarse pathway fits as before.
 The decoder predicts, per frame, the probability that an event of each type starts there, trained
 on the onsets found in the data (binary cross-entropy). An event type has a refractory period R (the
@@ -201,7 +202,8 @@ class EventStatistics(nn.Module):
     def decompose(self, motion: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
         """(motion T x d_m without its events, onsets T x event_count as 0/1): blink templates, fixations
         and, with `reactions`, each reaction's projection on its basis taken out."""
-        m = np.array(motion, np.float64)
+        original = np.asarray(motion, np.float64)
+        m = original.copy()
         x = m[:, :EXPRESSION_DIM]  # a view: the blink and gaze parts are taken out of m in place
         onsets = np.zeros((len(m), event_count(self.reactions)), np.float32)
         template = self.blink_template.double().numpy()
@@ -209,18 +211,18 @@ class EventStatistics(nn.Module):
             onsets[o, BLINK] = 1.0
             end = min(len(x), o + TEMPLATE_FRAMES)
             x[o:end, BLINK_CHANNELS] -= template[:end - o]
-        expression = np.asarray(motion, np.float64)[:, :EXPRESSION_DIM]
+        expression = original[:, :EXPRESSION_DIM]
         shifts = gaze_shifts(expression)
         onsets[shifts, GAZE] = 1.0
         x -= gaze_blendshapes(fixation_course(fixations(expression, shifts), shifts, len(x)))
         for kind, r in REACTIONS.items() if self.reactions else ():
             basis, cols = self.basis(kind), list(r.columns)
-            for o in reaction_onsets(motion, fps, r):
+            for o in reaction_onsets(original, fps, r):
                 onsets[o, kind] = 1.0
                 if o == 0:
                     continue
                 end = min(len(m), o + r.frames)
-                rise = np.asarray(motion, np.float64)[o:end, cols] - np.asarray(motion, np.float64)[o - 1, cols]
+                rise = original[o:end, cols] - original[o - 1, cols]
                 m[o:end, cols] -= np.tensordot(_coefficients(rise, basis), basis[:, :end - o], axes=1)
         return m, onsets
 

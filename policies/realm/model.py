@@ -22,7 +22,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from policies.realm.events import REACTIONS, EventStatistics
+from policies.realm.events import REACTIONS, EventStatistics, event_count
 
 PRESET_DIMS = {  # preset -> (audio feature dim, expression dim, pose dim)
     "robot": (81, 52, 3),  # 80 log-mel + log energy; 52 ARKit blendshapes; head pitch/yaw/roll (rad)
@@ -306,7 +306,7 @@ class ReactionDecoder(nn.Module):
         for head in (self.expression_head, self.pose_head):  # start by (nearly) holding the last frame
             nn.init.zeros_(head.weight)
             nn.init.zeros_(head.bias)
-        self.event_head = nn.Linear(cfg.lstm_hidden, 2) if cfg.event_sampler else None  # blink, gaze shift
+        self.event_head = nn.Linear(cfg.lstm_hidden, event_count(False)) if cfg.event_sampler else None  # blink, gaze
         self.reaction_head = nn.Linear(cfg.lstm_hidden + cfg.width, len(REACTIONS)) if cfg.reaction_events else None
         for head in (self.event_head, self.reaction_head):  # start at about one event every 100 frames
             if head is not None:
