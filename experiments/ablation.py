@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 
 import common
+
 from realm_sim import evaluation
 
 SPLIT = "test"
@@ -22,6 +23,12 @@ PAPER_ROWS = {  # the paper's table (ViCo D_test), GF RM SA -> its 12 cells, for
     (1, 0, 1): [11.85, 6.52, 0.59, 1.01, 2.22, 0.050, 12.49, 0.09, 0.015, 0.014, 0.131, 0.045],
     (1, 1, 1): [11.58, 6.52, 0.56, 1.01, 1.93, 0.050, 3.91, 0.09, 0.009, 0.014, 0.133, 0.045],
 }
+
+
+# The choices beyond the paper that make the listener react (docs/realm.md), each switched off alone with
+# GF, RM and SA on: nods drawn by the event sampler's hazards, and the event sampler itself (blinks,
+# gaze shifts and nods then come from the decoder's regression alone).
+EVENT_SWITCHES = {"no reaction events": {"reaction_events": False}, "no event sampler": {"event_sampler": False}}
 
 
 def combination_checkpoint(work, data, scale, seed, gf: bool, rm: bool, sa: bool):
@@ -43,12 +50,12 @@ def main() -> None:
     args = common.parser(__doc__).parse_args()
     scale, results = common.setup(args)
     timer = common.Timer()
-    data = common.benchmark(args.work, scale)
+    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
     combos = {}
     for gf, rm, sa in itertools.product((False, True), repeat=3):
         reports = []
         for seed in scale.seeds:
-            ckpt = combination_checkpoint(args.work, data, scale, seed, gf, rm, sa)
+            ckpt = combination_checkpoint(args.work, train, scale, seed, gf, rm, sa)
             reports.append(common.evaluate(data, SPLIT, common.predictions(args.work, data, SPLIT, ckpt, seed)))
         mean, std = common.mean_std(reports)
         combos[f"GF={int(gf)} RM={int(rm)} SA={int(sa)}"] = {"gf": gf, "rm": rm, "sa": sa, "mean": mean, "std": std,
@@ -67,7 +74,7 @@ def main() -> None:
             "## The paper's ablation (ViCo D_test) — for reference, not comparable", "",
             evaluation.markdown_table(paper, ["GF", "RM", "SA"])]
     common.write_results(results, "ablation", "Ablation: gated fusion × refinement × shifted attention", scale,
-                         timer.seconds, "\n".join(body), {"data": str(data), "split": SPLIT, "combinations": combos})
+                         timer.seconds, "\n".join(body), {"train_data": str(train), "data": str(data), "split": SPLIT, "combinations": combos})
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from realm_sim import detectors
-from realm_sim.datasets import open_dataset
+from realm_sim.data.datasets import open_dataset
 
 
 def main() -> int:

@@ -2,7 +2,7 @@
 
 Usage:
     python experiments/bench_grounding.py            # throughput, Ruckig cost, limits table
-    git show 26bc5b7:realm_sim/limiter.py > /tmp/limiter_base.py
+    git show 26bc5b7:realm_sim/grounding/limiter.py > /tmp/limiter_base.py
     python experiments/bench_grounding.py --baseline /tmp/limiter_base.py   # also ground() with that limiter
 """
 
@@ -16,7 +16,10 @@ import time
 import numpy as np
 from ruckig import InputParameter, OutputParameter, Ruckig, Synchronization
 
-from realm_sim import grounding, retarget, spec as spec_module, synth
+from realm_sim import grounding
+from realm_sim import spec as spec_module
+from realm_sim.data import synth
+from realm_sim.grounding import retarget
 from realm_sim.motion import FaceMotion
 
 BLINK_S = 0.29  # raised-cosine blink duration (paper: 292 ms average)

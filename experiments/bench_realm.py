@@ -29,11 +29,11 @@ from threadpoolctl import threadpool_limits
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from realm_sim import audio, constants  # noqa: E402
-from realm_sim.atomic import atomic_path  # noqa: E402
 from policies.realm.checkpoint import Normalization  # noqa: E402
 from policies.realm.inference import DEFAULT_CHECKPOINT, RealmPolicy, RealmStream  # noqa: E402
 from policies.realm.model import RealmConfig, RealmGenerator  # noqa: E402
+from realm_sim import audio, constants  # noqa: E402
+from realm_sim.atomic import atomic_path  # noqa: E402
 
 
 def vico_policy() -> RealmPolicy:

@@ -18,12 +18,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from realm_sim.render import FaceRenderer, VideoWriter, gl_backend  # first: chooses MUJOCO_GL
-from realm_sim import constants
-from realm_sim.twin import Twin
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+from realm_sim import constants
+from realm_sim.twin import Twin, gl
+from realm_sim.twin.render import FaceRenderer, VideoWriter
 
 
 def _cpu() -> str:
@@ -62,6 +62,7 @@ def main() -> None:
     steps = round(twin.spec.timing.physics_hz / fps)
 
     # Raw mujoco.Renderer: update_scene + render of a fixed pose.
+    gl.choose_backend()
     raw = mujoco.Renderer(twin.model, height, width)
     raw.update_scene(twin.data, camera=args.camera)
     raw.render()
@@ -107,7 +108,7 @@ def main() -> None:
         "raw_renderer_fps": round(raw_fps, 1), "render_encode_fps": round(encode_fps, 1),
         "segmentation_fps": round(seg_fps, 1), "video_kb": round(size_kb, 1),
         "twin_tick_us": round(tick_us, 1), "twin_only_realtime_factor": round(1e6 / tick_us / twin.spec.timing.servo_hz, 1),
-        "gl_backend": gl_backend(), "cpu": _cpu(), "cores": os.cpu_count(),
+        "gl_backend": gl.backend(), "cpu": _cpu(), "cores": os.cpu_count(),
         "mujoco": mujoco.__version__,
     }
     print(json.dumps(result, indent=2))

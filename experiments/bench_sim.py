@@ -26,14 +26,12 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from realm_sim import runlog  # noqa: E402
 from realm_sim.atomic import atomic_path, output_folder  # noqa: E402
-from realm_sim.sim import simulate  # noqa: E402
-from realm_sim.twin import Twin  # noqa: E402  (realm_sim picks the GL backend before mujoco loads)
-
-import mujoco  # noqa: E402
+from realm_sim.twin import Twin, runlog  # noqa: E402
+from realm_sim.twin.sim import simulate  # noqa: E402
 
 
 def moving_stream(spec, seconds: float, seed: int = 0) -> np.ndarray:

@@ -10,9 +10,9 @@ every frame. Rates and durations are pooled over the clips of the test split.
 
 from __future__ import annotations
 
+import common
 import numpy as np
 
-import common
 from realm_sim import detectors
 from realm_sim.motion import load_motion_npz
 
@@ -23,11 +23,11 @@ PAPER = {"without refinement": (10.50, 74.65, 366.67), "unmodulated noise": (10.
          "REALM": (7.40, 18.45, 273.56)}  # ΔBPM, Δms, mean ms on ViCo (GT 292.01 ms)
 
 
-def condition_motions(args, scale, data, clips) -> dict:
+def condition_motions(args, scale, train, data, clips) -> dict:
     seed = scale.seeds[0]
-    full = common.realm_checkpoint(args.work, data, scale, seed)
+    full = common.realm_checkpoint(args.work, train, scale, seed)
     ckpts = {"without refinement": common.coarse_checkpoint(full),
-             "unmodulated noise": common.realm_checkpoint(args.work, data, scale, seed, modulated_noise=False),
+             "unmodulated noise": common.realm_checkpoint(args.work, train, scale, seed, modulated_noise=False),
              "REALM": full}
     out = {"ground truth": [c.listener_motion for c in clips]}
     for name, ckpt in ckpts.items():
@@ -60,15 +60,17 @@ def main() -> None:
     args = common.parser(__doc__).parse_args()
     scale, results = common.setup(args)
     timer = common.Timer()
-    from realm_sim.render import FaceRenderer  # first: it picks the GL backend before mujoco loads
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data.datasets import open_dataset
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
+    from realm_sim.twin.render import (
+        FaceRenderer,
+    )
 
-    data = common.benchmark(args.work, scale)
+    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
     clips = open_dataset(data).clips(SPLIT)
     fps = clips[0].fps
-    motions = condition_motions(args, scale, data, clips)
+    motions = condition_motions(args, scale, train, data, clips)
     spec = load_spec()
     twin = Twin(spec)
     renderer = FaceRenderer(twin, "front", *scale.render_size)
@@ -115,7 +117,7 @@ def main() -> None:
             "", *paper]
     common.write_results(results, "blink_analysis", "Blink analysis: blendshapes, twin eyelid and rendered pixels",
                          scale, timer.seconds, "\n".join(body),
-                         {"data": str(data), "split": SPLIT, "render_frames_per_clip": render_frames,
+                         {"train_data": str(train), "data": str(data), "split": SPLIT, "render_frames_per_clip": render_frames,
                           "render_size": scale.render_size, "stats": stats})
 
 

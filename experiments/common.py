@@ -25,9 +25,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from realm_sim import evaluation, metrics
+from realm_sim import evaluation
 from realm_sim.cli import main as cli_main
 from realm_sim.errors import InputError
+from realm_sim.evaluation import metrics
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 DEFAULT_WORK = Path(tempfile.gettempdir()) / "realm-sim-experiments"
@@ -38,17 +39,20 @@ REUSED: list[str] = []
 torch.set_num_threads(1)
 
 
+CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
+
+
 @dataclass
 class Scale:
     """Benchmark size and training budget of one mode."""
 
     name: str
-    clips: int
+    clips: int  # of each training benchmark (the speech speaker, seed 0); about 70% are its train split
+    eval_clips: int  # of each evaluation benchmark (seed 1): its test and ood splits are scored
     duration_s: tuple[float, float]
     realm_train: dict  # policies.realm.train.TrainConfig fields (model: RealmConfig overrides)
     regressor: dict  # policies.baselines.RegressorConfig fields
     seeds: tuple[int, ...]
-    sweep_clips: int  # benchmark size of each delay-sweep benchmark
     render_seconds: float  # per clip, of rendered frames in the blink analysis
     render_size: tuple[int, int]
     note: str = ""
@@ -58,25 +62,28 @@ class Scale:
 
 
 QUICK = Scale(
-    name="quick", clips=6, duration_s=(4.0, 6.0),
+    name="quick", clips=6, eval_clips=6, duration_s=(4.0, 6.0),
     realm_train={"model": {"width": 32, "speaker_ff": 32, "fusion_ff": 32, "decoder_ff": 32, "decoder_layers": 1,
                            "lstm_hidden": 32, "refine_channels": 16, "refine_ff": 32, "discriminator_channels": 8},
                  "stage1_epochs": 1, "stage2_epochs": 1, "batch_size": 32, "stride_frames": 16},
     regressor={"epochs": 1, "hidden": 16, "layers": 1, "window_frames": 64, "stride_frames": 32},
-    seeds=(0, 1), sweep_clips=6, render_seconds=1.0, render_size=(64, 48),
+    seeds=(0, 1), render_seconds=1.0, render_size=(64, 48),
     note="CI smoke scale: 6 clips of 4-6 s, 1+1 epochs of a width-32 REALM; numbers mean nothing.")
 
+# The small speech recipe (experiments/configs/small_speech.json: the default checkpoint's training with
+# 12 + 1 epochs) at the default checkpoint's full width; the seed is each cell's own.
+SPEECH_TRAINING = {k: v for k, v in json.loads((CONFIGS_DIR / "small_speech.json").read_text()).items()
+                   if k != "seed"}
 FULL = Scale(
-    name="full", clips=18, duration_s=(15.0, 25.0),
-    realm_train={"model": {"width": 64, "speaker_ff": 64, "fusion_ff": 64, "decoder_ff": 64, "lstm_hidden": 64,
-                           "refine_channels": 48, "refine_ff": 96},
-                 "stage1_epochs": 6, "stage2_epochs": 3, "batch_size": 32, "stride_frames": 16},
+    name="speech", clips=64, eval_clips=80, duration_s=(20.0, 40.0),
+    realm_train=SPEECH_TRAINING,
     regressor={"epochs": 8, "hidden": 64, "window_frames": 128, "stride_frames": 32},
-    seeds=(0, 1, 2), sweep_clips=12, render_seconds=15.0, render_size=(96, 72),
-    note="scaled down to fit a 2-core CPU shared with other jobs: 18 synthetic "
-         "clips of 15-25 s (about 6 minutes; two thirds train), REALM at half the paper's width (64; layer "
-         "counts as the paper) trained 6 stage-I + 3 stage-II epochs (batch 32) instead of 120 + 80 epochs "
-         "(batch 512) on a GPU; the GRU regressor 8 epochs. Expect under-trained models.")
+    seeds=(0, 1), render_seconds=15.0, render_size=(96, 72),
+    note="the speech benchmark: each model trains on the train split of 64 clips of 20-40 s (seed 0) and is "
+         "scored, every clip from the neutral face, on the test and ood splits of 80 clips never trained on "
+         "(seed 1; the ood split's speakers and listeners are held out); REALM at the default checkpoint's "
+         "width with experiments/configs/small_speech.json (12 stage-I + 1 stage-II epochs, one CPU thread, "
+         "about 10 minutes a model) instead of the paper's 120 + 80 epochs on a GPU.")
 
 
 def parser(description: str) -> argparse.ArgumentParser:
@@ -114,9 +121,10 @@ def _cli(argv: list[str]) -> None:
 
 # --- data --------------------------------------------------------------------------------------
 
-def benchmark(work: Path, scale: Scale, lag_frames: int = 8, clips: int | None = None, seed: int = 1) -> Path:
-    """The synthetic benchmark of this scale (generated once, then reused)."""
-    clips = clips or scale.clips
+def benchmark(work: Path, scale: Scale, lag_frames: int = 8, evaluation_set: bool = False) -> Path:
+    """The training benchmark (seed 0) or the evaluation benchmark (seed 1) of this scale and reaction lag,
+    generated once, then reused."""
+    clips, seed = (scale.eval_clips, 1) if evaluation_set else (scale.clips, 0)
     root = work / "data" / f"synth_c{clips}_d{scale.duration_s[0]:g}-{scale.duration_s[1]:g}_lag{lag_frames}_s{seed}"
     if not (root / "dataset.json").exists():
         _cli(["dataset", "synth", "--out", str(root), "--clips", str(clips), "--seed", str(seed),
@@ -130,7 +138,7 @@ def benchmark(work: Path, scale: Scale, lag_frames: int = 8, clips: int | None =
 def realm_checkpoint(work: Path, data: Path, scale: Scale, seed: int, **model) -> Path:
     """Train (once) and save a REALM policy with the given RealmConfig switches; returns its checkpoint."""
     from policies.realm import RealmPolicy
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data.datasets import open_dataset
 
     train = json.loads(json.dumps(scale.realm_train))
     train["model"] = {**train.get("model", {}), **model}
@@ -173,7 +181,7 @@ def coarse_checkpoint(realm_ckpt: Path) -> Path:
 def baseline_checkpoint(work: Path, data: Path, scale: Scale, name: str, seed: int) -> Path:
     """Fit (once) and save one of our baselines."""
     from policies.baselines import make_baseline
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data.datasets import open_dataset
 
     config = scale.regressor if name == "sequence_regressor" else {}
     path = work / "models" / f"{name}_{_key(str(data), config, seed)}.pt"
@@ -190,11 +198,11 @@ def baseline_checkpoint(work: Path, data: Path, scale: Scale, name: str, seed: i
 
 
 def predictions(work: Path, data: Path, split: str, checkpoint: Path, seed: int = 0) -> Path:
-    """`realm-sim generate --data --split --checkpoint` (the batch path every policy uses), cached."""
-    out = work / "pred" / f"{checkpoint.stem}_{_key(str(data), seed)}"
+    """`realm-sim generate --data --split --checkpoint --from-neutral` (the batch path every policy uses), cached."""
+    out = work / "pred" / f"{checkpoint.stem}_{_key(str(data), seed, 'neutral')}"
     if not (out / split).is_dir():
         _cli(["generate", "--data", str(data), "--split", split, "--checkpoint", str(checkpoint),
-              "--out", str(out), "--seed", str(seed), "--overwrite"])
+              "--out", str(out), "--seed", str(seed), "--from-neutral", "--overwrite"])
     return out
 
 
@@ -270,9 +278,10 @@ class TwinPass:
 
 def twin_pass(motion, spec, twin, renderer=None, render_frames: int = 0) -> TwinPass:
     """Ground `motion`, run the twin, summarise; render the first `render_frames` frames' segmentation."""
-    from realm_sim import detectors, runlog
+    from realm_sim import detectors
     from realm_sim.grounding import ground
-    from realm_sim.sim import simulate
+    from realm_sim.twin import runlog
+    from realm_sim.twin.sim import simulate
 
     grounded = ground(motion, spec)
     counts = []

@@ -8,6 +8,7 @@ the pose never passes through the refinement), scored on the test split.
 from __future__ import annotations
 
 import common
+
 from realm_sim import evaluation
 
 TAUS = (0, 4, 8, 12)
@@ -17,6 +18,12 @@ COLUMNS = [("l1", "expression"), ("l1", "pose"), ("fd", "expression"), ("fd", "p
            ("rpcc", "expression"), ("rpcc", "pose")]
 PAPER = {0: "11.88 / 6.96 | 0.61 / 1.43 | 0.019 / 0.029", 4: "11.71 / 6.85 | 0.58 / 1.31 | 0.018 / 0.029",
          8: "11.58 / 6.52 | 0.56 / 1.01 | 0.009 / 0.014", 12: "11.76 / 6.82 | 0.57 / 1.36 | 0.020 / 0.045"}
+
+
+def sweep_checkpoint(work, scale, lag: int, tau: int, seed: int):
+    """REALM with τ = `tau`, stage I only, trained on the benchmark whose true lag is `lag` frames."""
+    return common.realm_checkpoint(work, common.benchmark(work, scale, lag_frames=lag), scale, seed,
+                                   delay_frames=tau, refinement=False)
 
 
 def pair(m: dict, metric: str) -> str:
@@ -52,10 +59,10 @@ def main() -> None:
     timer = common.Timer()
     sweep = {}
     for lag in LAGS:
-        data = common.benchmark(args.work, scale, lag_frames=lag, clips=scale.sweep_clips, seed=10 + lag)
+        data = common.benchmark(args.work, scale, lag_frames=lag, evaluation_set=True)
         sweep[str(lag)] = {}
         for tau in TAUS:
-            ckpt = common.realm_checkpoint(args.work, data, scale, 0, delay_frames=tau, refinement=False)
+            ckpt = sweep_checkpoint(args.work, scale, lag, tau, 0)
             report = common.evaluate(data, SPLIT, common.predictions(args.work, data, SPLIT, ckpt, 0))
             sweep[str(lag)][str(tau)] = {"data": str(data), "metrics": report["metrics"]}
     best = {lag: {f"{m}.{b}": int(min(TAUS, key=lambda t: sweep[lag][str(t)]["metrics"][b][m])) for m, b in COLUMNS}

@@ -7,10 +7,11 @@ random amount (200 shifts): offsets only mean something where they beat it.
 
 from __future__ import annotations
 
+import common
 import numpy as np
 
-import common
-from realm_sim import detectors, metrics
+from realm_sim import detectors
+from realm_sim.evaluation import metrics
 from realm_sim.motion import load_motion_npz
 
 SPLIT = "test"
@@ -45,10 +46,10 @@ def main() -> None:
     args = common.parser(__doc__).parse_args()
     scale, results = common.setup(args)
     timer = common.Timer()
-    data = common.benchmark(args.work, scale)
+    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
     per_seed = {}
     for seed in scale.seeds:
-        ckpt = common.realm_checkpoint(args.work, data, scale, seed)
+        ckpt = common.realm_checkpoint(args.work, train, scale, seed)
         pred = common.predictions(args.work, data, SPLIT, ckpt, seed)
         per_seed[str(seed)] = {"pred": str(pred), "gate": common.evaluate(data, SPLIT, pred)["gate"]}
     lines = ["| seed | block | onsets | gate peaks /100 frames | median offset | mean offset | mean abs offset | "
@@ -64,7 +65,7 @@ def main() -> None:
                          f"{common.fmt(d['mean_difference'], 5)} | {common.fmt(d['p_ttest'], 4)} | "
                          f"{common.fmt(d['p_wilcoxon'], 4)} |")
     # Figure: the first test clip of seed 0.
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data.datasets import open_dataset
 
     clip = open_dataset(data).clips(SPLIT)[0]
     first = next(iter(per_seed.values()))
@@ -81,7 +82,7 @@ def main() -> None:
             "515 reactions, mean offset −0.50 frames, median 0.00 frames; top − bottom decile ΔV 0.0051, "
             "p = 3.2e-5 (no chance baseline reported)."]
     common.write_results(results, "gate_analysis", "Gate analysis with a chance baseline", scale, timer.seconds,
-                         "\n".join(body), {"data": str(data), "split": SPLIT, "seeds": per_seed})
+                         "\n".join(body), {"train_data": str(train), "data": str(data), "split": SPLIT, "seeds": per_seed})
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import common
+
 from realm_sim import evaluation
 
 METHODS = ("mean_listener", "nearest_neighbour", "speaker_mirror", "sequence_regressor", "realm")
@@ -23,18 +24,18 @@ PAPER_VICO = {
 }
 
 
-def checkpoints(work, data, scale, method):
+def checkpoints(work, train, scale, method):
     """[(seed, checkpoint)] of one method: REALM and the regressor over every seed, the rest once."""
     seeds = scale.seeds[:1] if method in DETERMINISTIC else scale.seeds
     if method == "realm":
-        return [(s, common.realm_checkpoint(work, data, scale, s)) for s in seeds]
-    return [(s, common.baseline_checkpoint(work, data, scale, method, s)) for s in seeds]
+        return [(s, common.realm_checkpoint(work, train, scale, s)) for s in seeds]
+    return [(s, common.baseline_checkpoint(work, train, scale, method, s)) for s in seeds]
 
 
-def run_method(work, data, scale, method) -> dict:
+def run_method(work, train, data, scale, method) -> dict:
     """Per split: the per-seed reports and their mean / std."""
     out = {}
-    ckpts = checkpoints(work, data, scale, method)
+    ckpts = checkpoints(work, train, scale, method)
     for split in SPLITS:
         reports = [common.evaluate(data, split, common.predictions(work, data, split, ckpt, seed))
                    for seed, ckpt in ckpts]
@@ -47,8 +48,8 @@ def main() -> None:
     args = common.parser(__doc__).parse_args()
     scale, results = common.setup(args)
     timer = common.Timer()
-    data = common.benchmark(args.work, scale)
-    methods = {m: run_method(args.work, data, scale, m) for m in METHODS}
+    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
+    methods = {m: run_method(args.work, train, data, scale, m) for m in METHODS}
     rows = []
     for split in SPLITS:
         for m in METHODS:
@@ -66,7 +67,7 @@ def main() -> None:
                   for name, values in PAPER_VICO.items() for split in SPLITS]
     body.append(evaluation.markdown_table(paper_rows, ["method", "split", "seeds"]))
     common.write_results(results, "main_table", "Main table: every method on test and ood", scale, timer.seconds,
-                         "\n".join(body), {"data": str(data), "methods": methods, "labels": LABELS,
+                         "\n".join(body), {"train_data": str(train), "data": str(data), "methods": methods, "labels": LABELS,
                                            "paper_vico": PAPER_VICO})
 
 

@@ -44,12 +44,23 @@ from torch import nn
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from realm_sim import constants, synth  # noqa: E402
+from policies.realm.model import (  # noqa: E402
+    PAPER_CODE_CHOICES,
+    CoarseModel,
+    ReactiveFusion,
+    RealmConfig,
+)
+from policies.realm.train import (  # noqa: E402
+    clip_arrays,
+    coarse_losses,
+    fit_normalization,
+    split_clips,
+    squared_error,
+)
+from realm_sim import constants  # noqa: E402
 from realm_sim.atomic import atomic_path  # noqa: E402
-from realm_sim.datasets import open_dataset  # noqa: E402
-from policies.realm.model import PAPER_CODE_CHOICES, CoarseModel, RealmConfig, ReactiveFusion  # noqa: E402
-from policies.realm.train import (clip_arrays, coarse_losses, fit_normalization, split_clips,  # noqa: E402
-                                  squared_error)
+from realm_sim.data import synth
+from realm_sim.data.datasets import open_dataset  # noqa: E402
 
 W, LAG, STRIDE = 16, 8, 4
 D_X = len(constants.ARKIT_BLENDSHAPES)

@@ -26,8 +26,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from realm_sim.atomic import atomic_path  # noqa: E402
 from policies.realm.model import CoarseModel, RealmConfig  # noqa: E402
+from realm_sim.atomic import atomic_path  # noqa: E402
 
 W, AUDIO_DIM, BUMP_FRAMES = 16, 8, 10
 LAG_FRAMES = 8  # the bump starts this long after its click: the benchmark's lag and the model's default tau

@@ -35,13 +35,15 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from realm_sim import audio, constants, detectors, evaluation, metrics, synth  # noqa: E402
-from realm_sim.atomic import atomic_path  # noqa: E402
-from realm_sim.datasets import open_dataset  # noqa: E402
-from realm_sim.motion import FaceMotion  # noqa: E402
 from policies.baselines import make_baseline  # noqa: E402
 from policies.realm import RealmPolicy  # noqa: E402
 from policies.realm.train import TrainConfig, Trainer  # noqa: E402
+from realm_sim import audio, constants, detectors, evaluation  # noqa: E402
+from realm_sim.atomic import atomic_path  # noqa: E402
+from realm_sim.data import synth
+from realm_sim.data.datasets import open_dataset  # noqa: E402
+from realm_sim.evaluation import metrics
+from realm_sim.motion import FaceMotion  # noqa: E402
 
 # The default checkpoint's training settings (everything else as TrainConfig's and RealmConfig's defaults:
 # the speaker memory over the previous window, per-frame decoder queries, absolute coarse output and the

@@ -9,22 +9,22 @@ state over blinks in the motion's blendshapes, shared detector).
 
 from __future__ import annotations
 
-import numpy as np
-
 import common
+import numpy as np
 from main_table import LABELS, METHODS
+
 from realm_sim import detectors
 from realm_sim.motion import load_motion_npz
 
 SPLIT = "test"
 
 
-def method_motions(args, scale, data, clips) -> dict:
+def method_motions(args, scale, train, data, clips) -> dict:
     seed = scale.seeds[0]
     out = {"ground truth": [c.listener_motion for c in clips]}
     for m in METHODS:
-        ckpt = (common.realm_checkpoint(args.work, data, scale, seed) if m == "realm"
-                else common.baseline_checkpoint(args.work, data, scale, m, seed))
+        ckpt = (common.realm_checkpoint(args.work, train, scale, seed) if m == "realm"
+                else common.baseline_checkpoint(args.work, train, scale, m, seed))
         pred = common.predictions(args.work, data, SPLIT, ckpt, seed)
         out[LABELS[m]] = [load_motion_npz(pred / SPLIT / f"{c.clip_id}.npz") for c in clips]
     return out
@@ -55,17 +55,17 @@ def main() -> None:
     args = common.parser(__doc__).parse_args()
     scale, results = common.setup(args)
     timer = common.Timer()
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data.datasets import open_dataset
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
 
-    data = common.benchmark(args.work, scale)
+    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
     clips = open_dataset(data).clips(SPLIT)
     fps = clips[0].fps
     spec = load_spec()
     twin = Twin(spec)
     table = {}
-    for name, motions in method_motions(args, scale, data, clips).items():
+    for name, motions in method_motions(args, scale, train, data, clips).items():
         runs = [common.twin_pass(m, spec, twin) for m in motions]
         shapes = [detectors.eye_openness_from_blendshapes(m.expression) for m in motions]
         bm = detectors.blink_statistics(shapes, fps)
@@ -92,7 +92,7 @@ def main() -> None:
             "The paper's user study (MOS by 25 people on the physical Ameca) has no counterpart here; this "
             "table measures physical plausibility on the twin instead."]
     common.write_results(results, "twin_plausibility", "Twin plausibility: every method through grounding and the twin",
-                         scale, timer.seconds, "\n".join(body), {"data": str(data), "split": SPLIT, "methods": table})
+                         scale, timer.seconds, "\n".join(body), {"train_data": str(train), "data": str(data), "split": SPLIT, "methods": table})
 
 
 if __name__ == "__main__":

@@ -12,8 +12,8 @@ import pkgutil
 
 import torch
 
-from realm_sim.errors import InputError
 from policies.base import Policy
+from realm_sim.errors import InputError
 
 _REGISTRY: dict[str, type[Policy]] = {}
 

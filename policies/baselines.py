@@ -19,11 +19,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from policies import register_policy
+from policies.base import Policy
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
-from policies import register_policy
-from policies.base import Policy
 
 BASELINE_LABELS = {  # how tables name them: ours, never the paper's baseline names
     "mean_listener": "mean listener (ours)",

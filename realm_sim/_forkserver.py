@@ -8,6 +8,6 @@ traceback after the parent's one-line message.
 
 import os
 
-from realm_sim import synth  # noqa: F401 (preloaded: its import, scipy's above all, costs more than a clip)
+from realm_sim.data import synth  # noqa: F401 (preloaded: its import, scipy's above all, costs more than a clip)
 
 os.dup2(os.open(os.devnull, os.O_WRONLY), 2)

@@ -21,7 +21,6 @@ from realm_sim import constants
 from realm_sim.atomic import load_npz, save_npz
 from realm_sim.errors import InputError
 
-
 # (yaw sign, pitch sign) of each eyeLook blendshape; yaw + = to the face's left, pitch + = up; the eyes move together
 GAZE_CHANNELS = {
     "eyeLookOutLeft": (1, 0), "eyeLookInRight": (1, 0), "eyeLookInLeft": (-1, 0), "eyeLookOutRight": (-1, 0),

@@ -6,9 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from realm_sim import appropriate, constants, synth
+from realm_sim import constants
 from realm_sim.cli import main
-from realm_sim.datasets import open_dataset
+from realm_sim.data import appropriate, synth
+from realm_sim.data.datasets import open_dataset
 from realm_sim.motion import FaceMotion, load_motion_npz, save_motion_npz
 
 GOLDEN_CLIPS = 30  # test split: 4 clips of 8-10 s

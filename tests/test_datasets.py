@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import scipy.io
 
-from realm_sim import audio, synth
-from realm_sim.datasets import NormStats, open_dataset, windows
+from realm_sim import audio
+from realm_sim.data import synth
+from realm_sim.data.datasets import NormStats, open_dataset, windows
 from realm_sim.errors import InputError
 
 

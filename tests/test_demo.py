@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 
 from realm_sim import constants
+from realm_sim.apps.demo import EXAMPLE_SPEECH, read_video, run_demo, video_streams
 from realm_sim.audio import load_wav, save_wav
 from realm_sim.cli import main
-from realm_sim.demo import EXAMPLE_SPEECH, run_demo
 from realm_sim.motion import load_motion_npz
-from realm_sim.runlog import load_commands
 from realm_sim.spec import load_spec
-from realm_sim.demo import read_video, video_streams
+from realm_sim.twin.runlog import load_commands
 
 SECONDS = 3.0
 
@@ -87,7 +86,7 @@ def test_demo_summary_and_no_video(speech, tmp_path):
     result = run_demo(speech, tmp_path / "novideo", video=False, progress=False)
     assert not (tmp_path / "novideo" / "video.mp4").exists()
     assert result.frames == int(SECONDS * 30) and result.summary["rate_violations"] == 0
-    from realm_sim.demo import format_summary
+    from realm_sim.apps.demo import format_summary
     text = format_summary(result)
     assert "violations: 0 range, 0 rate" in text and "summary.json" in text and "wall time" in text
 
@@ -106,7 +105,11 @@ def _bad_checkpoint(tmp_path):
     """A REALM checkpoint of the ViCo preset: the twin cannot play its output."""
     import torch
 
-    from policies.realm.checkpoint import Normalization, generator_payload, save_checkpoint
+    from policies.realm.checkpoint import (
+        Normalization,
+        generator_payload,
+        save_checkpoint,
+    )
     from policies.realm.model import RealmConfig, RealmGenerator
 
     cfg = RealmConfig.for_preset("vico")
@@ -149,7 +152,7 @@ def test_bad_input_fails_at_once_with_one_line(speech, tmp_path, capsys):
 
 
 def test_interrupted_demo_leaves_no_video(speech, tmp_path, monkeypatch):
-    from realm_sim import strip
+    from realm_sim.twin import strip
 
     calls = {"n": 0}
     original = strip.Strip.frame

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from realm_sim import constants, detectors, evaluation, synth
-from realm_sim.datasets import open_dataset
-from realm_sim.motion import GAZE_CHANNELS, FaceMotion
 from policies.realm import events
+from realm_sim import constants, detectors, evaluation
+from realm_sim.data import synth
+from realm_sim.data.datasets import open_dataset
+from realm_sim.motion import GAZE_CHANNELS, FaceMotion
 
 BLINK = constants.ARKIT_BLENDSHAPES.index("eyeBlinkLeft")
 

@@ -110,8 +110,8 @@ def test_default_checkpoint_figures_on_a_small_benchmark(tmp_path):
         sys.path.remove(str(EXPERIMENTS))
     from policies.baselines import make_baseline
     from policies.realm import RealmPolicy
-    from realm_sim import synth
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data import synth
+    from realm_sim.data.datasets import open_dataset
     synth.generate_dataset(synth.SynthConfig(clips=7, seed=0, duration_s=(10.0, 12.0)), tmp_path / "d")
     dataset = open_dataset(tmp_path / "d")
     policy = RealmPolicy.load()

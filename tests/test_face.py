@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from realm_sim import constants
-from realm_sim.render import FaceRenderer
 from realm_sim.spec import load_spec
 from realm_sim.twin import Twin
+from realm_sim.twin.render import FaceRenderer
 
 SPEC = load_spec()
 MARKS = {name: np.array(ids) for name, ids in json.loads(constants.FACE_LANDMARKS.read_text()).items()}

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from realm_sim import grounding, retarget
+from realm_sim import grounding
+from realm_sim.grounding import retarget
 from realm_sim.motion import FaceMotion
 from realm_sim.spec import load_spec
 
@@ -50,7 +51,7 @@ def twin():
 
 
 def test_blink_keeps_its_lid_travel_in_commands_and_twin(twin):
-    from realm_sim.sim import simulate
+    from realm_sim.twin.sim import simulate
     motion = blink_motion()
     q = retarget.retarget(motion, retarget.load_rules(), SPEC)
     g = grounding.ground(motion, SPEC)
@@ -64,7 +65,7 @@ def test_blink_keeps_its_lid_travel_in_commands_and_twin(twin):
 
 
 def test_nod_keeps_amplitude_with_little_lag_in_twin(twin):
-    from realm_sim.sim import simulate
+    from realm_sim.twin.sim import simulate
     motion = nod_motion()
     g = grounding.ground(motion, SPEC)
     result = simulate(twin, g.command)

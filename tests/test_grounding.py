@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from realm_sim import grounding, retarget, smoothing
+from realm_sim import grounding
 from realm_sim.errors import InputError
+from realm_sim.grounding import retarget, smoothing
 from realm_sim.motion import FaceMotion
 from realm_sim.spec import load_spec
 

@@ -2,12 +2,14 @@
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.ndimage import gaussian_filter1d
 
-from realm_sim import grounding, limiter
+from realm_sim import grounding
 from realm_sim.errors import InputError
+from realm_sim.grounding import limiter
 from realm_sim.motion import FaceMotion
 from realm_sim.spec import load_spec
 

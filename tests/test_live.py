@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 import torch
 
-from realm_sim import constants, live
+from realm_sim import constants
+from realm_sim.apps import live
 from realm_sim.audio import audio_features, load_wav, save_wav
 from realm_sim.cli import main
 from realm_sim.errors import InputError
-from realm_sim.runlog import count_violations, load_commands
 from realm_sim.spec import load_spec
+from realm_sim.twin.runlog import count_violations, load_commands
 
 SECONDS = 4.0
 FPS = 30.0
@@ -29,7 +30,11 @@ def _checkpoint(path, samples, rate, audio_dim=None, preset="robot", refine_std=
 
     The output heads start at zero (the model would hold the neutral face), so they get small random
     weights (the refinement's with `refine_std`); normalisation from the test audio's own features."""
-    from policies.realm.checkpoint import Normalization, generator_payload, save_checkpoint
+    from policies.realm.checkpoint import (
+        Normalization,
+        generator_payload,
+        save_checkpoint,
+    )
     from policies.realm.model import RealmConfig, RealmGenerator
 
     torch.manual_seed(0)

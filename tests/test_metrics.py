@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from realm_sim import metrics
+from realm_sim.evaluation import metrics
 from realm_sim.motion import FaceMotion
 
 

@@ -5,7 +5,12 @@ import pytest
 
 from realm_sim import constants
 from realm_sim.errors import InputError
-from realm_sim.motion import FaceMotion, read_face_motion, read_live_link_csv, save_motion_npz
+from realm_sim.motion import (
+    FaceMotion,
+    read_face_motion,
+    read_live_link_csv,
+    save_motion_npz,
+)
 
 LLF_NAMES = [n[0].upper() + n[1:] for n in constants.ARKIT_BLENDSHAPES]
 HEAD = ["HeadYaw", "HeadPitch", "HeadRoll"]

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from realm_sim import react_metrics as rm
 from realm_sim.errors import InputError
+from realm_sim.evaluation import react_metrics as rm
 from realm_sim.motion import FaceMotion
 
 

@@ -7,16 +7,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from realm_tiny import TINY, one_thread  # noqa: F401 (one_thread: autouse fixture)
 
-from realm_sim import audio, cli, detectors, evaluation, metrics
-from realm_sim.datasets import open_dataset
-from realm_sim.errors import InputError
-from realm_sim.motion import FaceMotion, load_motion_npz, save_motion_npz
 from policies import load_policy
-from policies.realm.checkpoint import Normalization, VERSION, read_checkpoint, save_checkpoint
+from policies.realm.checkpoint import (
+    VERSION,
+    Normalization,
+    read_checkpoint,
+    save_checkpoint,
+)
 from policies.realm.inference import DEFAULT_CHECKPOINT, RealmPolicy, RealmStream
 from policies.realm.model import RealmConfig, RealmGenerator
-from realm_tiny import TINY, one_thread  # noqa: F401 (one_thread: autouse fixture)
+from realm_sim import audio, cli, detectors, evaluation
+from realm_sim.data.datasets import open_dataset
+from realm_sim.errors import InputError
+from realm_sim.evaluation import metrics
+from realm_sim.motion import FaceMotion, load_motion_npz, save_motion_npz
 
 ROOT = Path(__file__).resolve().parents[1]
 

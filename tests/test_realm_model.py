@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 import torch
+from realm_tiny import TINY, one_thread  # noqa: F401 (one_thread: autouse fixture)
 from torch.utils.flop_counter import FlopCounterMode
 
 from policies.realm.checkpoint import Normalization
 from policies.realm.inference import RealmPolicy
 from policies.realm.model import RealmConfig, RealmGenerator, fusion_attention_bias
 from policies.realm.size import forward_macs, model_size
-from realm_tiny import TINY, one_thread  # noqa: F401 (one_thread: autouse fixture)
 
 
 def tiny(**kw) -> RealmConfig:

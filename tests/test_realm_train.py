@@ -12,12 +12,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+from realm_tiny import TINY, one_thread  # noqa: F401 (one_thread: autouse fixture)
 
-from realm_sim.errors import InputError
-from realm_sim.motion import FaceMotion
 from policies.realm.checkpoint import read_checkpoint, save_checkpoint
 from policies.realm.train import TrainConfig, Trainer
-from realm_tiny import TINY, one_thread  # noqa: F401 (one_thread: autouse fixture)
+from realm_sim.errors import InputError
+from realm_sim.motion import FaceMotion
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -12,9 +12,9 @@ import pytest
 
 from realm_sim import cli
 from realm_sim.errors import InputError
-from realm_sim.render import FaceRenderer, VideoWriter
 from realm_sim.spec import load_spec
 from realm_sim.twin import Twin
+from realm_sim.twin.render import FaceRenderer, VideoWriter
 
 SPEC = load_spec()
 W, H = 320, 240

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from realm_sim import constants
+from realm_sim.apps.demo import read_video, video_streams
 from realm_sim.audio import save_wav
 from realm_sim.cli import main
-from realm_sim.demo import read_video, video_streams
 from realm_sim.motion import neutral_motion, save_motion_npz
 
 PANEL = (96, 96)

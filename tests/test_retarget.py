@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from realm_sim import constants, retarget
+from realm_sim import constants
 from realm_sim.errors import InputError
+from realm_sim.grounding import retarget
 from realm_sim.motion import FaceMotion
 from realm_sim.spec import load_spec
 

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from realm_sim import runlog
 from realm_sim.atomic import output_folder
 from realm_sim.errors import InputError
-from realm_sim.sim import SimResult
 from realm_sim.spec import load_spec
+from realm_sim.twin import runlog
+from realm_sim.twin.sim import SimResult
 
 SPEC = load_spec()
 RATE = SPEC.timing.servo_hz

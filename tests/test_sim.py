@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from realm_sim.sim import SimulationError, simulate
 from realm_sim.twin import Twin
+from realm_sim.twin.sim import SimulationError, simulate
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_filter
 
-from realm_sim import calibration, smoothing
 from realm_sim.errors import InputError
+from realm_sim.grounding import calibration, smoothing
 
 FPS = 30.0
 

@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from realm_sim import audio, cli, speech
+from realm_sim import audio, cli
+from realm_sim.data import speech
 from realm_sim.errors import InputError
 
 SSML = ('<speak>we visited the <mark name="emphasis"/><emphasis level="strong">huge</emphasis>'

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from realm_sim import strip
-from realm_sim.strip import ACHIEVED, COMMANDED, Strip, Trace
+from realm_sim.twin import strip
+from realm_sim.twin.strip import ACHIEVED, COMMANDED, Strip, Trace
 
 WIDTH, HEIGHT = 640, 240
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from realm_sim import study
+from realm_sim.apps import study
 from realm_sim.cli import main
 from realm_sim.errors import InputError
 
@@ -150,8 +150,8 @@ def test_duplicate_rating_and_missing_column_and_cli_exit_code(tmp_path, capsys)
 # --- study make ---------------------------------------------------------------------------------
 
 from realm_sim import constants  # noqa: E402
+from realm_sim.apps.demo import read_video, render_panels, video_streams  # noqa: E402
 from realm_sim.audio import save_wav  # noqa: E402
-from realm_sim.demo import read_video, render_panels, video_streams  # noqa: E402
 from realm_sim.motion import neutral_motion, save_motion_npz  # noqa: E402
 
 FRAMES, NEUTRAL, PANEL = 48, 30, (64, 64)

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from realm_sim import audio, cli, constants, detectors, synth
+from realm_sim import audio, cli, constants, detectors
+from realm_sim.data import synth
 from realm_sim.motion import load_motion_npz
 
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from realm_sim import cli, constants, tuning
+from realm_sim import cli, constants
+from realm_sim.apps import tuning
 from realm_sim.errors import InputError
 from realm_sim.motion import neutral_motion, save_motion_npz
 from realm_sim.spec import load_spec

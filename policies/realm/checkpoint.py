@@ -13,9 +13,9 @@ from pathlib import Path
 
 import torch
 
+from policies.realm.model import PAPER_CODE_CHOICES, RealmConfig, RealmGenerator
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
-from policies.realm.model import PAPER_CODE_CHOICES, RealmConfig, RealmGenerator
 
 FORMAT = "realm-sim/realm"
 VERSION = 1

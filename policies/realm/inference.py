@@ -20,14 +20,19 @@ from fractions import Fraction
 import numpy as np
 import torch
 
+from policies import register_policy
+from policies.base import Policy
+from policies.realm.checkpoint import (
+    Normalization,
+    generator_payload,
+    load_generator,
+    save_checkpoint,
+)
+from policies.realm.events import EventSampler
+from policies.realm.model import RealmGenerator
 from realm_sim import constants
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
-from policies import register_policy
-from policies.base import Policy
-from policies.realm.checkpoint import Normalization, generator_payload, load_generator, save_checkpoint
-from policies.realm.events import EventSampler
-from policies.realm.model import RealmGenerator
 
 DEFAULT_CHECKPOINT = constants.ASSETS_DIR / "realm_robot.pt"
 

@@ -25,8 +25,8 @@ import warnings
 from dataclasses import asdict, dataclass, fields, replace
 
 import torch
-from torch import nn
 import torch.nn.functional as F
+from torch import nn
 
 from policies.realm.events import REACTIONS, EventStatistics, event_count
 

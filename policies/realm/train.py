@@ -35,12 +35,22 @@ from torch.utils.data import DataLoader, TensorDataset
 from torch.utils.data.distributed import DistributedSampler
 from tqdm import tqdm
 
-from realm_sim import metrics
+from policies.realm.checkpoint import (
+    Normalization,
+    generator_payload,
+    read_checkpoint,
+    save_checkpoint,
+)
+from policies.realm.model import (
+    Discriminator,
+    RealmConfig,
+    RealmGenerator,
+    check_fits_in_memory,
+)
 from realm_sim.atomic import atomic_path, make_parent
 from realm_sim.audio import FEATURE_DIM, N_MELS
 from realm_sim.errors import InputError
-from policies.realm.checkpoint import (Normalization, generator_payload, read_checkpoint, save_checkpoint)
-from policies.realm.model import Discriminator, RealmConfig, RealmGenerator, check_fits_in_memory
+from realm_sim.evaluation import metrics
 
 LOG_COLUMNS = ("epoch", "stage", "lr", "seconds", "train_loss", "train_l1", "train_velocity", "train_boundary",
                "train_event", "train_adversarial", "train_discriminator", "val_l1_exp", "val_l1_pose", "val_fd_dfm_exp",

@@ -75,17 +75,17 @@ def machine() -> dict:
                 break
     except OSError:
         pass
-    from realm_sim.render import gl_backend
+    from realm_sim.twin import gl
 
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
-    return {"cpu": cpu, "cores": os.cpu_count(), "gpu": gpu, "gl": gl_backend(), "torch": torch.__version__,
+    return {"cpu": cpu, "cores": os.cpu_count(), "gpu": gpu, "gl": gl.backend(), "torch": torch.__version__,
             "python": platform.python_version(), "load_average_start": round(os.getloadavg()[0], 1)}
 
 
 def speech(seconds: float) -> tuple[np.ndarray, int]:
     """`seconds` of the bundled example speech (repeated when longer than it)."""
+    from realm_sim.apps.demo import EXAMPLE_SPEECH
     from realm_sim.audio import load_wav
-    from realm_sim.demo import EXAMPLE_SPEECH
 
     samples, rate = load_wav(EXAMPLE_SPEECH)
     n = int(round(seconds * rate))
@@ -97,7 +97,7 @@ def bench_model(policy, features: np.ndarray, fps: float, batch: int, repeats: i
     import torch
 
     from policies.realm.inference import window_noise
-    from realm_sim.demo import torch_threads
+    from realm_sim.apps.demo import torch_threads
 
     model = policy.model.to(device)
     frames = features.shape[0]
@@ -150,10 +150,10 @@ def _rate(frames: int, wall: float, cpu: float) -> dict:
 
 def bench_stream(policy, samples: np.ndarray, rate: int, fps: float) -> dict:
     """Streaming: audio pushed one frame period at a time; compute time per push and per-frame latency."""
-    from policies.realm.inference import RealmStream
-    from realm_sim.demo import torch_threads
-
     from threadpoolctl import threadpool_limits
+
+    from policies.realm.inference import RealmStream
+    from realm_sim.apps.demo import torch_threads
 
     chunk = int(round(rate / fps))
     times = []
@@ -177,7 +177,7 @@ def bench_stream(policy, samples: np.ndarray, rate: int, fps: float) -> dict:
 
 
 def run(args) -> int:
-    from realm_sim.demo import check_writable, load_policy_for_robot, parse_size
+    from realm_sim.apps.demo import check_writable, load_policy_for_robot, parse_size
     from realm_sim.audio import audio_features, save_wav
     from realm_sim.spec import load_spec
 
@@ -220,7 +220,7 @@ def run(args) -> int:
 
     from threadpoolctl import threadpool_limits
 
-    from realm_sim.demo import torch_threads
+    from realm_sim.apps.demo import torch_threads
 
     # The rest runs as `realm-sim demo` does: one torch and one BLAS thread (render threads are Mesa's).
     with torch_threads(1), threadpool_limits(1):
@@ -242,11 +242,12 @@ def run(args) -> int:
 
 def bench_pipeline(policy, features: np.ndarray, spec, size: tuple[int, int], repeats: int) -> dict:
     """Grounding, the twin with and without rendering, and the render rate, on REALM's motion."""
-    from realm_sim.render import FaceRenderer  # first: the GL backend is chosen before mujoco loads
-
     from realm_sim.grounding import ground
-    from realm_sim.sim import simulate
     from realm_sim.twin import Twin
+    from realm_sim.twin.render import (
+        FaceRenderer,
+    )
+    from realm_sim.twin.sim import simulate
 
     fps = spec.timing.fps
     frames = features.shape[0]

@@ -63,7 +63,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     if args.action == "synth":
-        from realm_sim import synth
+        from realm_sim.data import synth
 
         config = synth.SynthConfig(clips=args.clips, seed=args.seed, lag_frames=args.lag_frames, fps=args.fps,
                                    duration_s=tuple(args.duration_s), speaker=args.speaker)
@@ -79,14 +79,14 @@ def run(args) -> int:
         print(f"wrote {args.out} in {time.perf_counter() - start:.1f} s")
         return 0
     if args.action == "check":
-        from realm_sim import synth
+        from realm_sim.data import synth
 
         print(format_agreement(synth.truth_agreement(args.root, args.tolerance_frames)))
         return 0
     if args.action == "speak":
         return speak(args)
     if args.action == "appropriate":
-        from realm_sim import appropriate
+        from realm_sim.data import appropriate
 
         start = time.perf_counter()
         target = appropriate.write_appropriate(args.data, args.split, args.draws, seed=args.seed,
@@ -95,7 +95,7 @@ def run(args) -> int:
         print(f"wrote {args.draws} draws of each of {clips} clips of split {args.split} to {target} "
               f"in {time.perf_counter() - start:.1f} s")
         return 0
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data.datasets import open_dataset
 
     ds = open_dataset(args.root)
     info = ds.describe()
@@ -141,9 +141,11 @@ def speak(args) -> int:
     """`dataset speak`: one utterance to a 16 kHz WAV, with its marks and words."""
     from pathlib import Path
 
-    from realm_sim import audio, synth
+    from realm_sim import audio
     from realm_sim.atomic import refuse_overwriting_inputs
-    from realm_sim.speech import Voice, speak as say
+    from realm_sim.data import synth
+    from realm_sim.data.speech import Voice
+    from realm_sim.data.speech import speak as say
 
     if args.ssml is not None:
         try:

@@ -19,8 +19,9 @@ import argparse
 import itertools
 from pathlib import Path
 
-from realm_sim import appropriate, evaluation
+from realm_sim import evaluation
 from realm_sim.atomic import refuse_overwriting_inputs
+from realm_sim.data import appropriate
 from realm_sim.errors import InputError
 
 

@@ -3,11 +3,13 @@
 Usage:
     realm-sim generate --audio speech.wav --out motion.npz [--checkpoint CKPT] [--history MOTION.npz] [--seed 0]
     realm-sim generate --data data/synth --split test --out runs/gen [--policy mean_listener | --checkpoint CKPT]
+        [--from-neutral]
 
 One clip: T = floor(duration x fps) frames of face motion (robot preset: blendshapes + head) with the
 gate per frame; no --history starts from the neutral face; no --checkpoint uses the default
 robot-preset checkpoint in assets/. Batch: one file per clip, <out>/<split>/<clip>.npz, each clip
-seeded with its first ground-truth listener frame and with seed + its index in the split.
+seeded with its first ground-truth listener frame (with --from-neutral: started from the neutral face,
+as a user starts it) and with seed + its index in the split.
 A --policy that needs training is fitted on the data set's train split first.
 """
 
@@ -27,6 +29,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--checkpoint", help="policy checkpoint (default: assets/realm_robot.pt)")
     parser.add_argument("--policy", help="a registered policy name to fit on --data's train split instead")
     parser.add_argument("--history", help="listener motion before the clip (.npz); its last W frames are used")
+    parser.add_argument("--from-neutral", action="store_true",
+                        help="batch mode: start every clip from the neutral face, not its first true frame")
     parser.add_argument("--seed", type=seed, default=0)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output")
     parser.add_argument("--threads", type=at_least(1), default=1, help="torch threads (default 1: fastest at batch 1)")
@@ -63,8 +67,9 @@ def run(args) -> int:
 
     if bool(args.audio) == bool(args.data):
         raise InputError("give either --audio WAV (one clip) or --data ROOT (batch)")
-    if args.audio and args.split:
-        raise InputError("--split is for batch mode (--data ROOT)")
+    if args.audio and (args.split or args.from_neutral):
+        raise InputError("--split and --from-neutral are for batch mode (--data ROOT); one clip starts from the "
+                         "neutral face unless --history is given")
     if args.data and args.history:
         raise InputError("--history is for one clip (--audio): batch mode seeds each clip with its first "
                          "ground-truth frame")
@@ -94,7 +99,7 @@ def run(args) -> int:
         return 0
 
     from realm_sim.atomic import output_folder
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data.datasets import open_dataset
 
     dataset = open_dataset(args.data)
     split = args.split or "test"
@@ -106,9 +111,9 @@ def run(args) -> int:
     target = Path(args.out) / split
     with output_folder(target, overwrite=args.overwrite, inputs=(args.data, args.checkpoint)) as tmp:
         for i, clip in enumerate(clips):
-            seed_frame = clip.listener_motion
-            history = type(seed_frame)(seed_frame.expression[:1], seed_frame.pose[:1], seed_frame.fps,
-                                       seed_frame.names)
+            truth = clip.listener_motion
+            history = None if args.from_neutral else type(truth)(truth.expression[:1], truth.pose[:1], truth.fps,
+                                                                 truth.names)
             extra = {"speaker_motion": clip.speaker_motion} if getattr(policy, "needs_speaker_motion", False) else {}
             motion = policy.generate(clip.speaker_features, clip.fps, history=history, seed=args.seed + i, **extra)
             if motion.frames != clip.frames:

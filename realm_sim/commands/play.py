@@ -18,10 +18,11 @@ import sys
 import time
 from pathlib import Path
 
-from realm_sim import constants, runlog
+from realm_sim import constants
 from realm_sim.atomic import load_npz, output_folder
 from realm_sim.errors import InputError
 from realm_sim.spec import load_spec
+from realm_sim.twin import runlog
 
 VIDEO_FILE = "video.mp4"
 RECORDING_FILE = "recording.rrd"
@@ -63,9 +64,12 @@ def is_command_file(path: Path) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
-    from realm_sim.sim import SimulationError, simulate  # imports the GL backend choice before mujoco
-    from realm_sim.render import check_view
     from realm_sim.twin import Twin
+    from realm_sim.twin.render import check_view
+    from realm_sim.twin.sim import (
+        SimulationError,
+        simulate,
+    )
 
     spec = load_spec(args.spec)
     twin = Twin(spec)
@@ -79,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
                 command = runlog.load_commands(args.file, spec)
                 target, saturated, fps = command, None, spec.timing.fps
             else:
-                from realm_sim import grounding, retarget
+                from realm_sim import grounding
+                from realm_sim.grounding import retarget
                 from realm_sim.motion import read_face_motion
 
                 motion = read_face_motion(args.file, llf_head_unit=args.llf_head_unit)
@@ -121,8 +126,8 @@ class _Outputs:
     """The rendered outputs of a run: video frames and/or the Rerun recording."""
 
     def __init__(self, folder: Path, twin, args: argparse.Namespace, fps: float):
-        from realm_sim.recording import RunRecording
-        from realm_sim.render import FaceRenderer, VideoWriter
+        from realm_sim.twin.recording import RunRecording
+        from realm_sim.twin.render import FaceRenderer, VideoWriter
 
         width, height = args.size
         self.fps = fps

@@ -30,10 +30,10 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from realm_sim.apps.demo import check_writable, parse_size, render_panels
     from realm_sim.audio import load_audio
-    from realm_sim.demo import check_writable, parse_size, render_panels
+    from realm_sim.grounding.retarget import load_rules
     from realm_sim.motion import read_face_motion
-    from realm_sim.retarget import load_rules
     from realm_sim.spec import load_spec
 
     labels = args.labels if args.labels is not None else [p.stem for p in args.motions]

@@ -62,11 +62,13 @@ def parse_values(items: list[str], spec) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from realm_sim.render import FaceRenderer, write_png  # first: picks the GL backend
-
-    from realm_sim.demo import face_scene
+    from realm_sim.apps.demo import face_scene
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
+    from realm_sim.twin.render import (
+        FaceRenderer,
+        write_png,
+    )
 
     out = Path(args.out)
     if out.suffix.lower() != ".png":

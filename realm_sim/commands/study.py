@@ -64,7 +64,7 @@ def run(args) -> int:
 
 
 def _analyze(args) -> int:
-    from realm_sim import study
+    from realm_sim.apps import study
 
     if args.json is not None and args.json.exists() and not args.overwrite:
         raise InputError(f"{args.json}: exists (pass --overwrite to replace it)")
@@ -81,8 +81,8 @@ def _analyze(args) -> int:
 
 
 def _make(args) -> int:
-    from realm_sim import study
-    from realm_sim.demo import parse_size
+    from realm_sim.apps import study
+    from realm_sim.apps.demo import parse_size
 
     methods = {}
     for item in args.methods:

@@ -32,9 +32,9 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import torch.distributed as dist
 
-    from realm_sim.datasets import open_dataset
-    from realm_sim.demo import check_writable
     from policies.realm.train import TrainConfig, Trainer
+    from realm_sim.apps.demo import check_writable
+    from realm_sim.data.datasets import open_dataset
 
     settings = {}
     if args.config:

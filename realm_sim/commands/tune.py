@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from realm_sim import tuning
+from realm_sim.apps import tuning
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

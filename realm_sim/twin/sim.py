@@ -13,11 +13,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from realm_sim import render as _gl_backend  # noqa: F401  (chooses MUJOCO_GL before mujoco loads)
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import mujoco
+import numpy as np
+from tqdm import tqdm
 
 if TYPE_CHECKING:
     from realm_sim.twin import Twin

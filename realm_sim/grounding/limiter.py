@@ -47,7 +47,14 @@ from operator import itemgetter
 from typing import NamedTuple
 
 import numpy as np
-from ruckig import InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
+from ruckig import (
+    InputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Synchronization,
+    Trajectory,
+)
 
 from realm_sim.errors import InputError
 from realm_sim.spec import ChannelSpec

@@ -55,14 +55,15 @@ from typing import BinaryIO
 
 import numpy as np
 
-from realm_sim import retarget, runlog
 from realm_sim.atomic import atomic_path
 from realm_sim.audio import MAX_SAMPLE_RATE_HZ, MIN_SAMPLE_RATE_HZ
 from realm_sim.errors import InputError
-from realm_sim.limiter import Limiter
+from realm_sim.grounding import retarget
+from realm_sim.grounding.limiter import Limiter
 from realm_sim.motion import FaceMotion
-from realm_sim.sim import SimResult, SimulationError
 from realm_sim.spec import ChannelSpec
+from realm_sim.twin import runlog
+from realm_sim.twin.sim import SimResult, SimulationError
 
 LATENCY_FILE = "latency.json"
 CHUNK_S = 0.02  # default audio chunk
@@ -319,7 +320,7 @@ class LiveView:
                  channels=KEY_CHANNELS):
         import rerun as rr
 
-        from realm_sim.render import FaceRenderer
+        from realm_sim.twin.render import FaceRenderer
 
         check_port(port)
         self.rr, self.port, self.camera, self.twin = rr, int(port), camera, twin
@@ -374,7 +375,7 @@ def check_port(port: int) -> None:
 
 
 def _serve_view() -> None:
-    """The view process (`python -c "from realm_sim.live import _serve_view; _serve_view()"`): reads
+    """The view process (`python -c "from realm_sim.apps.live import _serve_view; _serve_view()"`): reads
     pickled messages from standard input (the spec, port and size first, then one frame's state each,
     None to stop), poses a twin of its own from them and serves it as a `LiveView`; writes "ready" (or
     the error that stopped it) and, at the end, the number of frames it rendered to standard output."""
@@ -431,7 +432,7 @@ class ViewProcess:
         import subprocess
 
         check_port(port)
-        self.process = subprocess.Popen([sys.executable, "-c", "from realm_sim.live import _serve_view; _serve_view()"],
+        self.process = subprocess.Popen([sys.executable, "-c", "from realm_sim.apps.live import _serve_view; _serve_view()"],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=False)
         _write_message(self.process.stdin, (spec, int(port), tuple(size)))
         reply = self.process.stdout.readline().decode().strip()
@@ -644,7 +645,7 @@ class _LiveRun:
         """The model thread (real time): take the audio as it arrives until `stop`."""
         from threadpoolctl import threadpool_limits
 
-        from realm_sim.demo import torch_threads
+        from realm_sim.apps.demo import torch_threads
 
         try:
             with torch_threads(1), threadpool_limits(1):
@@ -783,7 +784,7 @@ class _LiveRun:
     def run(self) -> LiveResult:
         from threadpoolctl import threadpool_limits
 
-        from realm_sim.demo import torch_threads
+        from realm_sim.apps.demo import torch_threads
 
         config, source, clock = self.config, self.source, self.clock
         start_s, cpu_start, load_start = clock.now(), time.process_time(), os.getloadavg()

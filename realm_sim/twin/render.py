@@ -1,80 +1,20 @@
 """Headless rendering of the twin: RGB and segmentation frames from a named camera, and MP4 video.
 
-MuJoCo picks its OpenGL backend from MUJOCO_GL when `mujoco` is first imported, and PyOpenGL fixes
-its platform on first import too, so the choice is made here, before `import mujoco` (realm_sim.twin
-imports this module first for that reason). A user's MUJOCO_GL is respected; otherwise EGL is used
-(a GPU when present, Mesa's software rasteriser otherwise), and OSMesa when no EGL display starts.
+The OpenGL backend is chosen by `realm_sim.twin.gl` when the first renderer opens its context.
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
-import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
 
+import mujoco
+import numpy as np
 
-def _egl_display_starts() -> bool:
-    """Whether an EGL device display initialises (the same route mujoco.egl takes), via ctypes."""
-    try:
-        egl = ctypes.CDLL("libEGL.so.1")
-    except OSError:
-        return False
-    egl.eglGetProcAddress.restype = ctypes.c_void_p
-    egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
-    query_ptr = egl.eglGetProcAddress(b"eglQueryDevicesEXT")
-    display_ptr = egl.eglGetProcAddress(b"eglGetPlatformDisplayEXT")
-    if not query_ptr or not display_ptr:
-        return False
-    query = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_void_p),
-                             ctypes.POINTER(ctypes.c_int))(query_ptr)
-    platform_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p,
-                                        ctypes.c_void_p)(display_ptr)
-    egl.eglInitialize.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-    egl.eglTerminate.argtypes = [ctypes.c_void_p]
-    devices, count = (ctypes.c_void_p * 16)(), ctypes.c_int(0)
-    if not query(16, devices, ctypes.byref(count)):
-        return False
-    for device in devices[:count.value]:
-        display = platform_display(0x313F, device, None)  # EGL_PLATFORM_DEVICE_EXT
-        if display and egl.eglInitialize(display, None, None):
-            egl.eglTerminate(display)
-            return True
-    return False
-
-
-def _choose_gl_backend() -> None:
-    """Set MUJOCO_GL (unless the user did): EGL when a display starts, OSMesa otherwise."""
-    if "MUJOCO_GL" in os.environ or not sys.platform.startswith("linux"):
-        return
-    backend = "egl"
-    if not _egl_display_starts():
-        print("realm-sim: EGL could not start a display; falling back to OSMesa software rendering "
-              "(MUJOCO_GL=osmesa, needs libOSMesa)", file=sys.stderr)
-        backend = "osmesa"
-    os.environ["MUJOCO_GL"] = backend
-    if "mujoco" in sys.modules:
-        # mujoco was imported first and chose its context class without MUJOCO_GL: choose again,
-        # which works as long as PyOpenGL has not fixed its platform yet.
-        if "OpenGL" in sys.modules:
-            print(f"realm-sim: import realm_sim before mujoco (or set MUJOCO_GL={backend}) for "
-                  "headless rendering", file=sys.stderr)
-            return
-        import importlib
-
-        from mujoco.rendering.classic import gl_context
-        gl_context.GLContext = importlib.import_module(f"mujoco.{backend}").GLContext
-
-
-_choose_gl_backend()
-
-from pathlib import Path  # noqa: E402
-from typing import TYPE_CHECKING  # noqa: E402
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from realm_sim.atomic import atomic_path  # noqa: E402
-from realm_sim.errors import InputError  # noqa: E402
+from realm_sim.atomic import atomic_path
+from realm_sim.errors import InputError
+from realm_sim.twin import gl
 
 if TYPE_CHECKING:
     from realm_sim.twin import Twin
@@ -83,11 +23,6 @@ EYES = ("left", "right")
 _OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing arrays to the enum is per element
 # Geoms that make up each eyeball (sclera, iris, pupil), by name suffix.
 _EYE_GEOMS = {side: (f"sclera_{side}", f"iris_{side}", f"pupil_{side}") for side in EYES}
-
-
-def gl_backend() -> str:
-    """The OpenGL backend MuJoCo renders with (the MUJOCO_GL value in effect)."""
-    return os.environ.get("MUJOCO_GL", "default")
 
 
 def check_view(twin: "Twin", camera: str, width: int, height: int) -> None:
@@ -116,10 +51,11 @@ class FaceRenderer:
             raise InputError(f"frame size {width}x{height}: must be within 16x16 .. "
                              f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
         self.camera, self.width, self.height = camera, width, height
+        gl.choose_backend()
         try:
             self._renderer = mujoco.Renderer(model, height, width)
         except Exception as err:  # the GL backend's own error types differ (EGL, OSMesa, GLFW)
-            raise InputError(f"cannot start OpenGL rendering with MUJOCO_GL={gl_backend()} "
+            raise InputError(f"cannot start OpenGL rendering with MUJOCO_GL={gl.backend()} "
                              f"({str(err).splitlines()[0] if str(err) else type(err).__name__})") from None
         self._seg = False
         # Lookup table geom id -> eye label (0 none, 1 left, 2 right) for segmentation counts.

@@ -27,14 +27,14 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from realm_sim import calibration, constants, detectors, retarget, runlog
+from realm_sim import constants, detectors
 from realm_sim.atomic import atomic_path, load_yaml, output_folder
 from realm_sim.errors import InputError
-from realm_sim.grounding import ground
+from realm_sim.grounding import calibration, ground, retarget
 from realm_sim.motion import FaceMotion, neutral_motion, read_face_motion
-from realm_sim.sim import simulate
 from realm_sim.spec import ChannelSpec, load_spec, save_spec
-from realm_sim.twin import Twin
+from realm_sim.twin import Twin, runlog
+from realm_sim.twin.sim import simulate
 
 # Channel groups: channels that share a mechanism and are tuned together (one set of multipliers).
 CHANNEL_GROUPS: dict[str, tuple[str, ...]] = {

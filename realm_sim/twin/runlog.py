@@ -19,8 +19,8 @@ import numpy as np
 from realm_sim.atomic import atomic_path, load_npz, save_npz
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, save_motion_npz
-from realm_sim.sim import SimResult
 from realm_sim.spec import ChannelSpec
+from realm_sim.twin.sim import SimResult
 
 # A command may leave [q_min, q_max] by this fraction of the span (float rounding), no more.
 RANGE_TOLERANCE = 1e-9

@@ -151,7 +151,7 @@ def write_page(folder: str | os.PathLike, key_clips: dict) -> None:
     data = json.dumps(page_data(key_clips, digest.hexdigest()[:16]), ensure_ascii=False)
     # inside <script>, "</script" or "<!--" would end or confuse the element: escape <, > and &
     data = data.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
-    template = importlib.resources.files("realm_sim").joinpath("study_page", PAGE_FILE).read_text(encoding="utf-8")
+    template = importlib.resources.files("realm_sim.apps").joinpath("study_page", PAGE_FILE).read_text(encoding="utf-8")
     with atomic_path(folder / PAGE_FILE) as tmp:
         tmp.write_text(template.replace("__STUDY_DATA__", data), encoding="utf-8")
 
@@ -208,10 +208,10 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
     in the clip order) carry a caption asking for one score. Everything is checked (folders, motions,
     frame rates) before rendering.
     """
-    from realm_sim.datasets import open_dataset
-    from realm_sim.demo import check_writable, render_panels
+    from realm_sim.apps.demo import check_writable, render_panels
+    from realm_sim.data.datasets import open_dataset
+    from realm_sim.grounding.retarget import load_rules
     from realm_sim.motion import load_motion_npz
-    from realm_sim.retarget import load_rules
     from realm_sim.spec import load_spec
 
     out = Path(out)

@@ -18,8 +18,8 @@ import json
 import os
 from pathlib import Path
 
-from realm_sim import synth
 from realm_sim.atomic import output_folder
+from realm_sim.data import synth
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, load_motion_npz, save_motion_npz
 

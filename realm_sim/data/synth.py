@@ -31,10 +31,16 @@ from pathlib import Path
 import numpy as np
 import scipy.signal
 
-from realm_sim import audio, constants, sentences, speech
+from realm_sim import audio, constants
 from realm_sim.atomic import atomic_path, output_folder
+from realm_sim.data import sentences, speech
 from realm_sim.errors import InputError
-from realm_sim.motion import GAZE_CHANNELS, FaceMotion, gaze_blendshapes, save_motion_npz
+from realm_sim.motion import (
+    GAZE_CHANNELS,
+    FaceMotion,
+    gaze_blendshapes,
+    save_motion_npz,
+)
 
 GENERATOR_VERSION = 2  # 2: the speech speaker (the default), silence and noise stretches
 SAMPLE_RATE_HZ = 16000

@@ -11,9 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from realm_sim import appropriate, detectors, metrics, react_metrics, synth
+from realm_sim import detectors
 from realm_sim.atomic import atomic_path
+from realm_sim.data import appropriate, synth
 from realm_sim.errors import InputError
+from realm_sim.evaluation import metrics, react_metrics
 from realm_sim.motion import FaceMotion, load_motion_npz
 
 # The paper's table columns: (metric key, block, header).
@@ -88,7 +90,7 @@ def pair_folders(pred_dir: str | os.PathLike, gt_dir: str | os.PathLike,
 
 def pair_dataset(root: str | os.PathLike, split: str, pred_dir: str | os.PathLike) -> PairedSet:
     """A data set's split and a policy's batch output (`<pred>/<split>/<clip>.npz`, or `<pred>/<clip>.npz`)."""
-    from realm_sim.datasets import open_dataset
+    from realm_sim.data.datasets import open_dataset
 
     clips = open_dataset(root).clips(split)
     pred_dir = _split_folder(pred_dir, split)

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import os
 
-from realm_sim import render as _gl_backend  # noqa: F401  (chooses MUJOCO_GL before mujoco loads)
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
 from realm_sim import constants
 from realm_sim.errors import InputError

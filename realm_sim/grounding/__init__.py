@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from realm_sim import calibration, limiter, retarget, smoothing
+from realm_sim.grounding import calibration, limiter, retarget, smoothing
 from realm_sim.motion import FaceMotion, validate_motion
 from realm_sim.spec import ChannelSpec
 

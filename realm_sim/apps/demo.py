@@ -123,7 +123,7 @@ def write_audio_track(path: Path, samples: np.ndarray, sample_rate_hz: int, fram
 def key_traces(spec, command: np.ndarray, rate_hz: float):
     """Strip traces of the key channels: the commanded stream at the servo rate, each scaled to its own
     range of motion (within [q_min, q_max])."""
-    from realm_sim.strip import KEY_CHANNELS, Trace
+    from realm_sim.twin.strip import KEY_CHANNELS, Trace
 
     time_s = np.arange(command.shape[0]) / rate_hz
     traces = []
@@ -156,16 +156,27 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     """Speech (WAV; default: the bundled example) to a run folder with motion, commands, tracking and
     summary and (by default) a video: the face (`face`: a key of constants.FACE_SCENES), and under it a
     strip half the face's height (`strip=False`, the study mode: the face alone)."""
-    from realm_sim.render import FaceRenderer, VideoWriter, check_view, write_png  # first: picks the GL backend
+    from threadpoolctl import threadpool_limits
 
     from realm_sim.audio import audio_features, load_audio
     from realm_sim.grounding import ground
-    from realm_sim.retarget import load_rules
-    from realm_sim.runlog import COMMANDS_FILE, MOTION_FILE, SUMMARY_FILE, TRACKING_FILE, write_run
-    from realm_sim.sim import simulate
+    from realm_sim.grounding.retarget import load_rules
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
-    from threadpoolctl import threadpool_limits
+    from realm_sim.twin.render import (
+        FaceRenderer,
+        VideoWriter,
+        check_view,
+        write_png,
+    )
+    from realm_sim.twin.runlog import (
+        COMMANDS_FILE,
+        MOTION_FILE,
+        SUMMARY_FILE,
+        TRACKING_FILE,
+        write_run,
+    )
+    from realm_sim.twin.sim import simulate
 
     stages = Stages(progress=progress)
     out = Path(out)
@@ -200,7 +211,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
         files, writer, panel, recording = {}, None, None, None
         if video:
             if strip:
-                from realm_sim.strip import Strip
+                from realm_sim.twin.strip import Strip
 
                 panel = Strip(size[0], strip_height, motion.frames / fps, audio=samples, sample_rate_hz=sample_rate,
                               gate=motion.gate, fps=fps, traces=key_traces(spec, grounded.command, grounded.rate_hz))
@@ -208,7 +219,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
             writer = VideoWriter(tmp / VIDEO_FILE, fps, size[0], size[1] + strip_height, audio=track)
             resources.callback(writer.close, ok=False)  # discards a partial video; a no-op once closed
         if rerun:
-            from realm_sim.recording import RunRecording
+            from realm_sim.twin.recording import RunRecording
 
             recording = resources.enter_context(RunRecording(tmp / RECORDING_FILE))
         key_index = [spec.index(t.label) for t in panel.traces] if panel is not None else []
@@ -341,18 +352,20 @@ def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str |
     frames of the shortest motion. With `notice`, a caption bar under the panels shows that text from
     the middle of the clip on (the study kit's attention checks). Returns the frame count.
     """
-    from realm_sim.render import FaceRenderer, VideoWriter  # first: it picks the GL backend before mujoco loads
-
     import tempfile
 
     import mujoco
 
     from realm_sim.audio import load_audio
     from realm_sim.grounding import ground
-    from realm_sim.sim import simulate
     from realm_sim.spec import load_spec
-    from realm_sim.strip import label_panel, side_by_side
     from realm_sim.twin import Twin
+    from realm_sim.twin.render import (
+        FaceRenderer,
+        VideoWriter,
+    )
+    from realm_sim.twin.sim import simulate
+    from realm_sim.twin.strip import label_panel, side_by_side
 
     if len(motions) != len(labels) or not motions:
         raise ValueError(f"{len(motions)} motions for {len(labels)} labels")

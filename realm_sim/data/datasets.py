@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from realm_sim import audio
-from realm_sim.errors import InputError
 from realm_sim.atomic import load_npz, save_npz
+from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, load_motion_npz
 
 SYNTH_FILES = ("speaker.wav", "speaker.npz", "listener.npz")

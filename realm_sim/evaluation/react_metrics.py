@@ -30,7 +30,7 @@ import numpy as np
 import scipy.spatial.distance
 
 from realm_sim.errors import InputError
-from realm_sim.metrics import BLOCKS
+from realm_sim.evaluation.metrics import BLOCKS
 from realm_sim.motion import FaceMotion
 
 MAX_LAG_S = 2.0  # FRSyn's lags: |lag| < MAX_LAG_S seconds (the challenges: 2 s at 25 fps, lags -49..49)

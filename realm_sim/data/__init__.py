@@ -1,0 +1,1 @@
+"""Data: the synthetic dyadic benchmark, its speech speaker, data set readers and the exact appropriate set."""
