@@ -23,6 +23,7 @@ from realm_sim import constants
 from realm_sim.atomic import atomic_path, output_folder
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
+from realm_sim.util import check_writable, torch_threads
 
 VIDEO_FILE = "video.mp4"
 STILL_FILE = "still.png"  # the video frame in the middle of the clip (for a README or a report)
@@ -41,17 +42,6 @@ def face_scene(face: str) -> Path:
     if face not in constants.FACE_SCENES:
         raise InputError(f"--face {face}: no such face (faces: {', '.join(constants.FACE_SCENES)})")
     return constants.FACE_SCENES[face]
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'WxH' -> (W, H) in pixels; both even (H.264 yuv420p) and at least 16."""
-    try:
-        w, h = (int(v) for v in str(text).lower().split("x"))
-    except ValueError:
-        raise InputError(f"--size: '{text}' is not WxH (e.g. 320x320)") from None
-    if w < 16 or h < 16 or w % 2 or h % 2:
-        raise InputError(f"--size: {w}x{h}: width and height must be even and at least 16")
-    return w, h
 
 
 @dataclass
@@ -75,18 +65,6 @@ class Stages:
     @property
     def total_s(self) -> float:
         return float(sum(self.seconds.values()))
-
-
-def check_writable(path: Path, overwrite: bool, what: str = "output") -> None:
-    """Fail now, before any long work, if `path` cannot be written (exists without --overwrite, or
-    its parent folder cannot be created or written)."""
-    if path.exists() and not overwrite and (not path.is_dir() or any(path.iterdir())):
-        raise InputError(f"{path}: {what} exists (pass --overwrite to replace it)")
-    parent = path.resolve().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise InputError(f"{path}: cannot write the {what} here ({parent} is not a writable folder)")
 
 
 def load_policy_for_robot(checkpoint: str | os.PathLike | None):
@@ -267,20 +245,6 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
                  "blinks_per_minute": blinks_per_minute(motion)}
     return DemoResult(out=out, frames=motion.frames, duration_s=motion.frames / fps, summary=summary,
                       stages=stages, files=files, listening=listening)
-
-
-@contextmanager
-def torch_threads(n: int):
-    """Run torch with `n` intra-op threads inside the block. Batch-1 window-by-window generation is many
-    small operations: on a busy 2-core machine one thread was 40x faster than two (docs/BENCHMARKS.md)."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def _generate(policy, features: np.ndarray, fps: float, seed: int, progress: bool) -> FaceMotion:

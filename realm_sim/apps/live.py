@@ -645,7 +645,7 @@ class _LiveRun:
         """The model thread (real time): take the audio as it arrives until `stop`."""
         from threadpoolctl import threadpool_limits
 
-        from realm_sim.apps.demo import torch_threads
+        from realm_sim.util import torch_threads
 
         try:
             with torch_threads(1), threadpool_limits(1):
@@ -784,7 +784,7 @@ class _LiveRun:
     def run(self) -> LiveResult:
         from threadpoolctl import threadpool_limits
 
-        from realm_sim.apps.demo import torch_threads
+        from realm_sim.util import torch_threads
 
         config, source, clock = self.config, self.source, self.clock
         start_s, cpu_start, load_start = clock.now(), time.process_time(), os.getloadavg()

@@ -208,11 +208,12 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
     in the clip order) carry a caption asking for one score. Everything is checked (folders, motions,
     frame rates) before rendering.
     """
-    from realm_sim.apps.demo import check_writable, render_panels
+    from realm_sim.apps.demo import render_panels
     from realm_sim.data.datasets import open_dataset
     from realm_sim.grounding.retarget import load_rules
     from realm_sim.motion import load_motion_npz
     from realm_sim.spec import load_spec
+    from realm_sim.util import check_writable
 
     out = Path(out)
     key_path = Path(key_path) if key_path is not None else default_key_path(out)

@@ -97,7 +97,7 @@ def bench_model(policy, features: np.ndarray, fps: float, batch: int, repeats: i
     import torch
 
     from policies.realm.inference import window_noise
-    from realm_sim.apps.demo import torch_threads
+    from realm_sim.util import torch_threads
 
     model = policy.model.to(device)
     frames = features.shape[0]
@@ -153,7 +153,7 @@ def bench_stream(policy, samples: np.ndarray, rate: int, fps: float) -> dict:
     from threadpoolctl import threadpool_limits
 
     from policies.realm.inference import RealmStream
-    from realm_sim.apps.demo import torch_threads
+    from realm_sim.util import torch_threads
 
     chunk = int(round(rate / fps))
     times = []
@@ -177,9 +177,10 @@ def bench_stream(policy, samples: np.ndarray, rate: int, fps: float) -> dict:
 
 
 def run(args) -> int:
-    from realm_sim.apps.demo import check_writable, load_policy_for_robot, parse_size
+    from realm_sim.apps.demo import load_policy_for_robot
     from realm_sim.audio import audio_features, save_wav
     from realm_sim.spec import load_spec
+    from realm_sim.util import check_writable, parse_size
 
     if not MIN_SECONDS <= args.seconds <= MAX_SECONDS:
         raise InputError(f"--seconds: {MIN_SECONDS:g} to {MAX_SECONDS:g} s of speech, got {args.seconds}")
@@ -220,7 +221,7 @@ def run(args) -> int:
 
     from threadpoolctl import threadpool_limits
 
-    from realm_sim.apps.demo import torch_threads
+    from realm_sim.util import torch_threads
 
     # The rest runs as `realm-sim demo` does: one torch and one BLAS thread (render threads are Mesa's).
     with torch_threads(1), threadpool_limits(1):

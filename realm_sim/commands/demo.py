@@ -41,7 +41,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from realm_sim.apps.demo import format_summary, parse_size, run_demo
+    from realm_sim.apps.demo import format_summary, run_demo
+    from realm_sim.util import parse_size
 
     result = run_demo(args.audio, args.out, checkpoint=args.checkpoint, seed=args.seed, spec_path=args.spec,
                       rules_path=args.rules, video=args.video, rerun=args.rerun, overwrite=args.overwrite,

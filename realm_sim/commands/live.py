@@ -81,12 +81,12 @@ def load_streaming_policy(path: Path | None):
 
 def run(args: argparse.Namespace) -> int:
     from realm_sim.apps import live
-    from realm_sim.apps.demo import check_writable
     from realm_sim.atomic import output_folder, refuse_overwriting_inputs
     from realm_sim.grounding import retarget
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
     from realm_sim.twin.sim import SimulationError
+    from realm_sim.util import check_writable
 
     started = time.perf_counter()
     check_writable(args.out, args.overwrite, "output folder")

@@ -30,11 +30,12 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from realm_sim.apps.demo import check_writable, parse_size, render_panels
+    from realm_sim.apps.demo import render_panels
     from realm_sim.audio import load_audio
     from realm_sim.grounding.retarget import load_rules
     from realm_sim.motion import read_face_motion
     from realm_sim.spec import load_spec
+    from realm_sim.util import check_writable, parse_size
 
     labels = args.labels if args.labels is not None else [p.stem for p in args.motions]
     if len(labels) != len(args.motions):

@@ -82,7 +82,7 @@ def _analyze(args) -> int:
 
 def _make(args) -> int:
     from realm_sim.apps import study
-    from realm_sim.apps.demo import parse_size
+    from realm_sim.util import parse_size
 
     methods = {}
     for item in args.methods:

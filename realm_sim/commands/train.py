@@ -33,8 +33,8 @@ def run(args) -> int:
     import torch.distributed as dist
 
     from policies.realm.train import TrainConfig, Trainer
-    from realm_sim.apps.demo import check_writable
     from realm_sim.data.datasets import open_dataset
+    from realm_sim.util import check_writable
 
     settings = {}
     if args.config:
