@@ -1,7 +1,8 @@
-"""Ablation table: the 8 combinations of gated fusion (GF), refinement (RM) and shifted attention (SA), test split.
+"""Ablation table: the 8 combinations of gated fusion (GF), refinement (RM) and shifted attention (SA), test split,
+and the event sampler's choices switched off one at a time.
 
 RM on and off share one trained model (RM off = that model's stage-I coarse output), as the paper's
-pose columns imply; so 4 trainings per seed. Mean ± std over training seeds.
+pose columns imply; so 4 trainings per seed, and one per switch. Mean ± std over training seeds.
 """
 
 from __future__ import annotations
@@ -36,6 +37,14 @@ def combination_checkpoint(work, data, scale, seed, gf: bool, rm: bool, sa: bool
     return full if rm else common.coarse_checkpoint(full)
 
 
+def cell(work, data, ckpts, seeds) -> dict:
+    """One ablation cell: each seed's report on the split, their mean and std, and whether each reacts."""
+    reports = [common.evaluate(data, SPLIT, common.predictions(work, data, SPLIT, ckpt, seed))
+               for ckpt, seed in zip(ckpts, seeds)]
+    mean, std = common.mean_std(reports)
+    return {"mean": mean, "std": std, "reports": reports, "reactions": [common.reaction_summary(r) for r in reports]}
+
+
 def switches(gf: bool, sa: bool) -> dict:
     """RealmConfig overrides; the defaults (both on) pass none, so the full model is the main table's."""
     out = {}
@@ -53,28 +62,38 @@ def main() -> None:
     train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
     combos = {}
     for gf, rm, sa in itertools.product((False, True), repeat=3):
-        reports = []
-        for seed in scale.seeds:
-            ckpt = combination_checkpoint(args.work, train, scale, seed, gf, rm, sa)
-            reports.append(common.evaluate(data, SPLIT, common.predictions(args.work, data, SPLIT, ckpt, seed)))
-        mean, std = common.mean_std(reports)
-        combos[f"GF={int(gf)} RM={int(rm)} SA={int(sa)}"] = {"gf": gf, "rm": rm, "sa": sa, "mean": mean, "std": std,
-                                                            "reports": reports}
+        ckpts = [combination_checkpoint(args.work, train, scale, seed, gf, rm, sa) for seed in scale.seeds]
+        combos[f"GF={int(gf)} RM={int(rm)} SA={int(sa)}"] = {"gf": gf, "rm": rm, "sa": sa,
+                                                            **cell(args.work, data, ckpts, scale.seeds)}
+    switched = {name: cell(args.work, data, [common.realm_checkpoint(args.work, train, scale, seed, **overrides)
+                                             for seed in scale.seeds], scale.seeds)
+                for name, overrides in EVENT_SWITCHES.items()}
     order = sorted(combos.values(), key=lambda c: (c["gf"] + c["rm"] + c["sa"], c["gf"], c["rm"]))
     mark = lambda b: "✓" if b else "✗"  # noqa: E731
     rows = [([mark(c["gf"]), mark(c["rm"]), mark(c["sa"])], evaluation.table_rows(c["mean"], c["std"]))
             for c in order]
+    rows += [([name, "✓", ""], evaluation.table_rows(c["mean"], c["std"])) for name, c in switched.items()]
     rows.append((["GT", "", ""], evaluation.table_rows(order[0]["mean"], gt_var=True)))
+    reaction_lines = ["| GF | RM | SA | seed | " + " | ".join(common.REACTION_HEADERS) + " |",
+                      "|---|---|---|---|" + "---|" * len(common.REACTION_HEADERS)]
+    for label, c in [((mark(c["gf"]), mark(c["rm"]), mark(c["sa"])), c) for c in order] + \
+            [((name, "✓", "✓"), c) for name, c in switched.items()]:
+        for seed, report in zip(scale.seeds, c["reports"]):
+            cells = common.reaction_cells(report)
+            reaction_lines.append(f"| {' | '.join(label)} | {seed} | " + " | ".join(cells) + " |")
     paper = [([mark(g), mark(r), mark(s)], [f"{v:g}" for v in PAPER_ROWS[(g, r, s)]])
              for (g, r, s) in sorted(PAPER_ROWS, key=lambda k: (sum(k), k[0], k[1]))]
     body = [f"## This project, synthetic benchmark, {SPLIT} split (mean ± std over {len(scale.seeds)} seeds)", "",
             evaluation.markdown_table(rows, ["GF", "RM", "SA"]), "", evaluation.SCALE_NOTE,
             "RM off is the stage-I coarse output of the same trained model as RM on (pose columns are "
-            "therefore identical between the two).", "",
+            "therefore identical between the two). Rows named by a switch have GF, RM and SA on and that one "
+            "choice off: " + "; ".join(f"{k}: `{v}`" for k, v in EVENT_SWITCHES.items()) + ".", "",
+            "## Does each cell's model react?", "", *reaction_lines, "", common.REACTION_NOTE, "",
             "## The paper's ablation (ViCo D_test) — for reference, not comparable", "",
             evaluation.markdown_table(paper, ["GF", "RM", "SA"])]
     common.write_results(results, "ablation", "Ablation: gated fusion × refinement × shifted attention", scale,
-                         timer.seconds, "\n".join(body), {"train_data": str(train), "data": str(data), "split": SPLIT, "combinations": combos})
+                         timer.seconds, "\n".join(body), {"train_data": str(train), "data": str(data), "split": SPLIT, "combinations": combos,
+                          "switches": {k: {"overrides": EVENT_SWITCHES[k], **c} for k, c in switched.items()}})
 
 
 if __name__ == "__main__":

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -22,18 +20,10 @@ import mujoco
 import numpy as np
 
 from realm_sim import constants
+from realm_sim.atomic import atomic_path
+from realm_sim.machine import cpu_count, cpu_model
 from realm_sim.twin import Twin, gl
 from realm_sim.twin.render import FaceRenderer, VideoWriter
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _motion(twin: Twin, frame: int, fps: float) -> np.ndarray:
@@ -107,13 +97,15 @@ def main() -> None:
         "size": f"{width}x{height}", "camera": args.camera, "face": args.face, "frames": args.frames,
         "raw_renderer_fps": round(raw_fps, 1), "render_encode_fps": round(encode_fps, 1),
         "segmentation_fps": round(seg_fps, 1), "video_kb": round(size_kb, 1),
-        "twin_tick_us": round(tick_us, 1), "twin_only_realtime_factor": round(1e6 / tick_us / twin.spec.timing.servo_hz, 1),
-        "gl_backend": gl.backend(), "cpu": _cpu(), "cores": os.cpu_count(),
+        "twin_tick_us": round(tick_us, 1),
+        "twin_only_realtime_factor": round(1e6 / tick_us / twin.spec.timing.servo_hz, 1),
+        "gl_backend": gl.backend(), "cpu": cpu_model(), "cores": cpu_count(),
         "mujoco": mujoco.__version__,
     }
     print(json.dumps(result, indent=2))
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ os.environ["OMP_NUM_THREADS"] = "1"
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -30,6 +29,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from realm_sim.atomic import atomic_path, output_folder  # noqa: E402
+from realm_sim.machine import cpu_count, cpu_model, load_average  # noqa: E402
 from realm_sim.twin import Twin, runlog  # noqa: E402
 from realm_sim.twin.sim import simulate  # noqa: E402
 
@@ -44,16 +44,6 @@ def moving_stream(spec, seconds: float, seed: int = 0) -> np.ndarray:
         freq = rng.uniform(0.2, 1.5, len(q0))
         u += 0.1 * (hi - lo) * np.sin(2 * np.pi * freq * t) ** 2 * rng.choice([-1, 1], len(q0))
     return np.clip(u, lo, hi)
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main() -> int:
@@ -95,8 +85,8 @@ def main() -> int:
         "rtf_with_run_folder_median": args.seconds / float(np.median(folder_s)),
         "rtf_with_run_folder_best": args.seconds / min(folder_s),
         "us_per_tick_median": 1e6 * float(np.median(loop_s)) / len(command),
-        "machine": f"{_cpu_name()}, {os.cpu_count()} CPUs (one thread used)",
-        "load_average_1min": os.getloadavg()[0],
+        "machine": f"{cpu_model()}, {cpu_count()} CPUs (one thread used)",
+        "load_average_1min": load_average(),
         "mujoco": mujoco.__version__,
         "mujoco_timestep_s": float(twin.model.opt.timestep),
     }

@@ -211,6 +211,37 @@ def evaluate(data: Path, split: str, pred: Path) -> dict:
     return evaluation.evaluate(evaluation.pair_dataset(data, split, pred))
 
 
+# --- reactions -----------------------------------------------------------------------------------
+
+REACTIONS = ("nod", "brow_raise", "smile")
+REACTS_AT = 0.5  # a model reacts when its nod and brow-raise responses are at least half the truth's
+REACTION_HEADERS = ["nod", "brow raise", "smile", "reacts"]
+REACTION_NOTE = (f"Reaction columns: the cue-locked `reaction_response` as a share of the truth's "
+                 f"(docs/evaluation.md); a model reacts when nod and brow raise are both at least {REACTS_AT:.0%}. No claim is drawn from a "
+                 f"cell whose model does not react.")
+
+
+def reacts(report: dict) -> bool:
+    """Whether the report's nod and brow-raise responses are at least REACTS_AT of the truth's."""
+    rr = report.get("reaction_response") or {}
+    return all((rr.get(k) or {}).get("fraction") is not None and rr[k]["fraction"] >= REACTS_AT
+               for k in ("nod", "brow_raise"))
+
+
+def reaction_cells(report: dict) -> list[str]:
+    """Nod, brow-raise and smile response (% of the truth's) and whether the model reacts."""
+    rr = report.get("reaction_response") or {}
+    shares = [(rr.get(k) or {}).get("fraction") for k in REACTIONS]
+    return [fmt(None if x is None else 100 * x, 0) + ("" if x is None else "%") for x in shares] + \
+        ["yes" if reacts(report) else "**no**"]
+
+
+def reaction_summary(report: dict) -> dict:
+    """The JSON form: each reaction's share of the truth's response and onset lags, and `reacts`."""
+    rr = report.get("reaction_response") or {}
+    return {"reacts": reacts(report), **{k: rr.get(k) for k in REACTIONS}}
+
+
 # --- aggregation and files -----------------------------------------------------------------------
 
 def mean_std(reports: list[dict]) -> tuple[dict, dict]:

@@ -1,21 +1,26 @@
 """Delay sensitivity: REALM with τ ∈ {0, 4, 8, 12} frames on benchmarks whose true reaction lag is 4, 8 and 12.
 
-Does the best τ follow the data's lag? Each (lag, τ) is one model (seed 0) trained on a smaller
-benchmark than the main table's, stage I only (refinement off: τ acts in the coarse pathway, and
-the pose never passes through the refinement), scored on the test split.
+Does the best τ follow the data's lag? Each (lag, τ, seed) is one model trained on that lag's training
+benchmark, stage I only (refinement off: τ acts in the coarse pathway, and the pose never passes
+through the refinement), scored on the test split of that lag's evaluation benchmark from the neutral
+face. Decided before running: the best τ has the smallest onset error of the cue-locked response
+(DECIDED_BY), with L1 on the reacting channels breaking ties; only models that react take part.
 """
 
 from __future__ import annotations
 
-import common
+import numpy as np
 
+import common
 from realm_sim import evaluation
+from realm_sim.data import synth
 
 TAUS = (0, 4, 8, 12)
 LAGS = (4, 8, 12)
 SPLIT = "test"
-COLUMNS = [("l1", "expression"), ("l1", "pose"), ("fd", "expression"), ("fd", "pose"),
-           ("rpcc", "expression"), ("rpcc", "pose")]
+DECIDED_BY = ("onset error: the mean over nod, brow raise and smile of |predicted − true onset lag| (frames) of the "
+              "cue-locked response (`reaction_response`'s onset lags); ties broken by L1 on the reacting channels "
+              "(the blendshapes a brow raise or a smile moves, and head pitch in rad)")
 PAPER = {0: "11.88 / 6.96 | 0.61 / 1.43 | 0.019 / 0.029", 4: "11.71 / 6.85 | 0.58 / 1.31 | 0.018 / 0.029",
          8: "11.58 / 6.52 | 0.56 / 1.01 | 0.009 / 0.014", 12: "11.76 / 6.82 | 0.57 / 1.36 | 0.020 / 0.045"}
 
@@ -26,26 +31,69 @@ def sweep_checkpoint(work, scale, lag: int, tau: int, seed: int):
                                    delay_frames=tau, refinement=False)
 
 
-def pair(m: dict, metric: str) -> str:
-    return f"{evaluation.cell(m['expression'][metric], metric, 'expression')} / " \
-           f"{evaluation.cell(m['pose'][metric], metric, 'pose')}"
+def onset_error(report: dict) -> float | None:
+    """Mean |predicted − true onset lag| (frames) over the reactions whose onsets both exist."""
+    rr = report.get("reaction_response") or {}
+    errors = [abs(r["pred_onset_lag_frames"] - r["gt_onset_lag_frames"]) for r in (rr.get(k) for k in common.REACTIONS)
+              if r and r.get("pred_onset_lag_frames") is not None and r.get("gt_onset_lag_frames") is not None]
+    return float(np.mean(errors)) if errors else None
 
 
-def plot(sweep: dict, path) -> None:
+def reacting_l1(paired: evaluation.PairedSet) -> float:
+    """L1 between prediction and truth on the reacting channels (brow and smile blendshapes, head pitch)."""
+    columns = [paired.gt[0].names.index(n) for n in synth.REACTING_BLENDSHAPES]
+    diffs = [np.abs(p.expression[:, columns] - g.expression[:, columns]) for p, g in zip(paired.pred, paired.gt)]
+    diffs += [np.abs(p.pose[:, :1] - g.pose[:, :1]) for p, g in zip(paired.pred, paired.gt)]
+    return float(np.mean(np.concatenate([d.ravel() for d in diffs])))
+
+
+def run_cell(work, scale, data, lag: int, tau: int, seed: int) -> dict:
+    ckpt = sweep_checkpoint(work, scale, lag, tau, seed)
+    paired = evaluation.pair_dataset(data, SPLIT, common.predictions(work, data, SPLIT, ckpt, seed))
+    report = evaluation.evaluate(paired)
+    return {"metrics": report["metrics"], **common.reaction_summary(report), "onset_error_frames": onset_error(report),
+            "reacting_l1": reacting_l1(paired)}
+
+
+def best_tau(by_tau: dict, seed: int) -> int | None:
+    """The τ whose seed-`seed` model has the smallest (onset error, reacting L1) among the models that react."""
+    ranked = [(c["onset_error_frames"], c["reacting_l1"], int(t)) for t, c in
+              ((t, cells["seeds"][str(seed)]) for t, cells in by_tau.items())
+              if c["reacts"] and c["onset_error_frames"] is not None]
+    return min(ranked)[2] if ranked else None
+
+
+def verdict(best: dict, seeds) -> str:
+    """One sentence: the best τ per true lag and seed, and whether it follows the lag."""
+    parts, hits, claims = [], 0, 0
+    for lag in LAGS:
+        taus = [best[str(lag)][str(s)] for s in seeds]
+        parts.append(f"true lag {lag} → τ " + " / ".join("none reacts" if t is None else str(t) for t in taus))
+        claims += sum(t is not None for t in taus)
+        hits += sum(t == lag for t in taus)
+    seeds_text = " / ".join(str(s) for s in seeds)
+    return (f"Best τ by onset error (seeds {seeds_text}): {'; '.join(parts)}. The best τ equals the true lag in "
+            f"{hits} of {claims} (lag, seed) pairs where a model reacts, of {len(LAGS) * len(seeds)}.")
+
+
+def plot(sweep: dict, seeds, path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
-    for ax, (metric, block, label) in zip(axes, [("l1", "pose", "L1 pose ×100"), ("l1", "expression", "L1 exp ×100"),
-                                                 ("rpcc", "pose", "rPCC pose")]):
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    for ax, (key, label) in zip(axes, [("onset_error_frames", "onset error (frames)"),
+                                       ("reacting_l1", "L1, reacting channels")]):
         for lag in LAGS:
-            ys = [sweep[str(lag)][str(t)]["metrics"][block][metric] for t in TAUS]
-            scale = 100.0 if metric == "l1" else 1.0
-            ax.plot(TAUS, [y * scale for y in ys], marker="o", label=f"true lag {lag}")
+            values = [[sweep[str(lag)][str(t)]["seeds"][str(s)][key] for s in seeds] for t in TAUS]
+            mean = [np.mean([v for v in vs if v is not None]) if any(v is not None for v in vs) else np.nan
+                    for vs in values]
+            spread = [np.std([v for v in vs if v is not None]) if any(v is not None for v in vs) else np.nan
+                      for vs in values]
+            ax.errorbar(TAUS, mean, yerr=spread, marker="o", capsize=3, label=f"true lag {lag}")
             ax.axvline(lag, color=ax.lines[-1].get_color(), alpha=0.25, linestyle="--")
         ax.set_xlabel("τ (frames)")
-        ax.set_title(label)
+        ax.set_title(f"{label}, mean ± std over seeds")
         ax.set_xticks(TAUS)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
@@ -57,38 +105,40 @@ def main() -> None:
     args = common.parser(__doc__).parse_args()
     scale, results = common.setup(args)
     timer = common.Timer()
-    sweep = {}
+    sweep, best = {}, {}
     for lag in LAGS:
         data = common.benchmark(args.work, scale, lag_frames=lag, evaluation_set=True)
         sweep[str(lag)] = {}
         for tau in TAUS:
-            ckpt = sweep_checkpoint(args.work, scale, lag, tau, 0)
-            report = common.evaluate(data, SPLIT, common.predictions(args.work, data, SPLIT, ckpt, 0))
-            sweep[str(lag)][str(tau)] = {"data": str(data), "metrics": report["metrics"]}
-    best = {lag: {f"{m}.{b}": int(min(TAUS, key=lambda t: sweep[lag][str(t)]["metrics"][b][m])) for m, b in COLUMNS}
-            for lag in sweep}
-    lines = ["| true lag | τ (frames) | prior centre | L1 ×100 (exp / pose) | FD (exp / pose ×100) "
-             "| rPCC (exp / pose) |",
-             "|---|---|---|---|---|---|"]
+            cells = {str(s): run_cell(args.work, scale, data, lag, tau, s) for s in scale.seeds}
+            mean, std = common.mean_std(list(cells.values()))
+            sweep[str(lag)][str(tau)] = {"metrics": mean, "std": std, "seeds": cells}
+        best[str(lag)] = {str(s): best_tau(sweep[str(lag)], s) for s in scale.seeds}
+    lines = ["| true lag | τ (frames) | seed | onset error (frames) | L1 reacting ×100 | L1 ×100 (exp / pose) | "
+             + " | ".join(common.REACTION_HEADERS) + " |", "|---|---|---|---|---|---|" + "---|" * 4]
     for lag in LAGS:
         for tau in TAUS:
-            m = sweep[str(lag)][str(tau)]["metrics"]
-            lines.append(f"| {lag} | {tau} | {1000 * tau / 30:.0f} ms | {pair(m, 'l1')} | {pair(m, 'fd')} | "
-                         f"{pair(m, 'rpcc')} |")
-    best_lines = ["| true lag | " + " | ".join(f"best τ by {m} {b[:4]}" for m, b in COLUMNS) + " |",
-                  "|---|" + "---|" * len(COLUMNS)]
-    best_lines += [f"| {lag} | " + " | ".join(str(best[lag][f'{m}.{b}']) for m, b in COLUMNS) + " |" for lag in best]
+            for s in scale.seeds:
+                c = sweep[str(lag)][str(tau)]["seeds"][str(s)]
+                m = c["metrics"]
+                lines.append(f"| {lag} | {tau} | {s} | {common.fmt(c['onset_error_frames'], 2)} | "
+                             f"{common.fmt(100 * c['reacting_l1'], 3)} | "
+                             f"{evaluation.cell(m['expression']['l1'], 'l1', 'expression')} / "
+                             f"{evaluation.cell(m['pose']['l1'], 'l1', 'pose')} | "
+                             + " | ".join(common.reaction_cells(c)) + " |")
+    sentence = verdict(best, scale.seeds)
     figure = results / "delay_sweep.png"
-    plot(sweep, figure)
+    plot(sweep, scale.seeds, figure)
     paper = ["| τ | L1 (exp / pose) | FD (exp / pose) | rPCC (exp / pose) |", "|---|---|---|---|"]
     paper += [f"| {t} | " + " | ".join(PAPER[t].split(" | ")) + " |" for t in TAUS]
-    body = [f"## This project: {SPLIT} split of benchmarks with true lag 4, 8, 12 frames (seed 0, stage I)", "",
-            *lines, "", "Best τ per true lag (lowest value):", "", *best_lines, "",
-            f"Figure: `{figure.name}` (dashed lines: the true lag).", "",
+    body = [f"## This project: {SPLIT} split of the speech benchmarks with true lag 4, 8, 12 frames (stage I)", "",
+            f"Decides the best τ (stated before running): {DECIDED_BY}.", "", f"**{sentence}**", "",
+            *lines, "", common.REACTION_NOTE, "", f"Figure: `{figure.name}` (dashed lines: the true lag).", "",
             "## The paper (ViCo, lag unknown) — for reference, not comparable", "", *paper]
     common.write_results(results, "delay_sweep", "Delay sensitivity: τ against the data's true lag", scale,
                          timer.seconds, "\n".join(body), {"taus": TAUS, "lags": LAGS, "split": SPLIT,
-                                                          "sweep": sweep, "best_tau": best})
+                                                          "decided_by": DECIDED_BY, "sweep": sweep,
+                                                          "best_tau": best, "verdict": sentence})
 
 
 if __name__ == "__main__":

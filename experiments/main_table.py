@@ -40,7 +40,8 @@ def run_method(work, train, data, scale, method) -> dict:
         reports = [common.evaluate(data, split, common.predictions(work, data, split, ckpt, seed))
                    for seed, ckpt in ckpts]
         mean, std = common.mean_std(reports)
-        out[split] = {"seeds": [s for s, _ in ckpts], "mean": mean, "std": std, "reports": reports}
+        out[split] = {"seeds": [s for s, _ in ckpts], "mean": mean, "std": std, "reports": reports,
+                      "reactions": [common.reaction_summary(r) for r in reports]}
     return out
 
 
@@ -58,17 +59,27 @@ def main() -> None:
             cells = evaluation.table_rows(r["mean"], r["std"] if seeds > 1 else None)
             rows.append(([LABELS[m], split, str(seeds)], cells))
         rows.append((["ground truth", split, "–"], evaluation.table_rows(methods["realm"][split]["mean"], gt_var=True)))
-    body = ["## This project, synthetic benchmark (mean ± std over training seeds)", "",
+    reaction_lines = ["| method | split | seed | " + " | ".join(common.REACTION_HEADERS) + " |",
+                      "|---|---|---|" + "---|" * len(common.REACTION_HEADERS)]
+    for split in SPLITS:
+        for m in METHODS:
+            r = methods[m][split]
+            for seed, report in zip(r["seeds"], r["reports"]):
+                reaction_lines.append(f"| {LABELS[m]} | {split} | {seed} | "
+                                      + " | ".join(common.reaction_cells(report)) + " |")
+    body = ["## This project, speech benchmark (mean ± std over training seeds)", "",
             evaluation.markdown_table(rows, ["method", "split", "seeds"]), "", evaluation.SCALE_NOTE,
             "Deterministic fits (mean listener, NN retrieval, speaker mirror) are run once; std is shown "
             "where more than one seed ran.", "",
+            "## Does each cell's model react?", "", *reaction_lines, "", common.REACTION_NOTE,
+            "The mean listener and the speaker mirror cannot react by construction; NN retrieval is not learnt.", "",
             "## The paper's numbers (ViCo, their data and models) — for reference, not comparable", ""]
     paper_rows = [([name, split, "–"], ["–" if v is None else f"{v:g}" for v in values[split]])
                   for name, values in PAPER_VICO.items() for split in SPLITS]
     body.append(evaluation.markdown_table(paper_rows, ["method", "split", "seeds"]))
     common.write_results(results, "main_table", "Main table: every method on test and ood", scale, timer.seconds,
-                         "\n".join(body), {"train_data": str(train), "data": str(data), "methods": methods, "labels": LABELS,
-                                           "paper_vico": PAPER_VICO})
+                         "\n".join(body), {"train_data": str(train), "data": str(data), "methods": methods,
+                                           "labels": LABELS, "paper_vico": PAPER_VICO})
 
 
 if __name__ == "__main__":

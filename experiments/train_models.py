@@ -15,25 +15,24 @@ from delay_sweep import LAGS, TAUS, sweep_checkpoint
 
 
 def jobs(work, scale) -> list:
-    """(description, function that trains or finds the model), in training order."""
+    """(description, function that trains or finds the model), in training order: the main table's models
+    (every seed), the blink analysis's, the ablation's, the delay sweep's, then the event switches'."""
     data = common.benchmark(work, scale)
-    out = []
-    for seed in scale.seeds:
-        for gf, sa in itertools.product((True, False), repeat=2):
-            out.append((f"REALM {switches(gf, sa) or 'default'} seed {seed}",
-                        lambda s=seed, gf=gf, sa=sa: common.realm_checkpoint(work, data, scale, s, **switches(gf, sa))))
-        if seed == scale.seeds[0]:
-            out.append(("REALM unmodulated noise", lambda s=seed: common.realm_checkpoint(
-                work, data, scale, s, modulated_noise=False)))
-        out.append((f"GRU regressor seed {seed}",
-                    lambda s=seed: common.baseline_checkpoint(work, data, scale, "sequence_regressor", s)))
-        for lag, tau in itertools.product(LAGS, TAUS):
-            out.append((f"delay sweep lag {lag} tau {tau} seed {seed}",
-                        lambda s=seed, lag=lag, tau=tau: sweep_checkpoint(work, scale, lag, tau, s)))
-    for seed in scale.seeds:
-        for name, overrides in EVENT_SWITCHES.items():
-            out.append((f"REALM {name} seed {seed}",
-                        lambda s=seed, o=overrides: common.realm_checkpoint(work, data, scale, s, **o)))
+
+    def realm(seed, **overrides):
+        return (f"REALM {overrides or 'default'} seed {seed}",
+                lambda: common.realm_checkpoint(work, data, scale, seed, **overrides))
+
+    out = [realm(seed) for seed in scale.seeds]
+    out += [(f"GRU regressor seed {seed}",
+             lambda s=seed: common.baseline_checkpoint(work, data, scale, "sequence_regressor", s)) for seed in scale.seeds]
+    out.append(realm(scale.seeds[0], modulated_noise=False))
+    out += [realm(seed, **switches(gf, sa)) for seed in scale.seeds
+            for gf, sa in itertools.product((True, False), repeat=2) if not (gf and sa)]
+    out += [(f"delay sweep lag {lag} tau {tau} seed {seed}",
+             lambda s=seed, lag=lag, tau=tau: sweep_checkpoint(work, scale, lag, tau, s))
+            for seed in scale.seeds for lag, tau in itertools.product(LAGS, TAUS)]
+    out += [realm(seed, **overrides) for seed in scale.seeds for overrides in EVENT_SWITCHES.values()]
     return out
 
 

@@ -125,3 +125,15 @@ def test_default_checkpoint_figures_on_a_small_benchmark(tmp_path):
     assert speech["seeds"]["same_seed_same_output"] is True
     assert speech["bundled_speech"]["nods"]["pauses"] > 0 and finite(speech["bundled_speech"]["blinks_per_minute"])
     assert finite(speech["silence_20s"]["max_excursion_deg"]["yaw"]) and speech["speech_3min"]["seconds"] > 0
+
+
+def test_react_table(work):
+    md, data = run_quick("react_table", work)
+    for split in ("test", "ood"):
+        table = data["react"][split]
+        assert set(table) == {"listener", "mean_listener", "nearest_neighbour", "speaker_mirror", "sequence_regressor",
+                              "realm"}
+        for name in ("mean_listener", "nearest_neighbour", "speaker_mirror"):  # deterministic: one motion per seed
+            assert table[name]["expression"]["frdiv"] == 0
+        assert table["realm"]["expression"]["frdiv"] > 0 and finite(table["realm"]["expression"]["frdist"])
+    assert "benchmark listener (fresh draws) | test" in md and "appropriate set (its own) | ood" in md
