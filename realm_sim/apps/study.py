@@ -195,28 +195,11 @@ def default_key_path(out: Path) -> Path:
     return out.with_name(out.name + ".key.json")
 
 
-def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.PathLike], *, clips: int,
-               out: str | os.PathLike, key_path: str | os.PathLike | None = None, seed: int = 0,
-               truth: bool = False, size: tuple[int, int] = (320, 320), camera: str | None = None,
-               spec_path=None, rules_path=None, overwrite: bool = False, progress: bool = False,
-               attention_checks: int = 0) -> MadeStudy:
-    """Render `clips` random clips of `split`, the methods side by side in a random order per clip.
-
-    `methods` maps a name to a policy's batch output folder (`<folder>/<split>/<clip>.npz`); with
-    `truth` the data set's listener motion is one more method, named TRUTH. Clips are drawn from
-    those every method has. `attention_checks` more clips (a random chosen clip each, at random places
-    in the clip order) carry a caption asking for one score. Everything is checked (folders, motions,
-    frame rates) before rendering.
-    """
-    from realm_sim.apps.demo import render_panels
-    from realm_sim.data.datasets import open_dataset
-    from realm_sim.grounding.retarget import load_rules
-    from realm_sim.motion import load_motion_npz
-    from realm_sim.spec import load_spec
+def _check_request(data, methods: dict, out: Path, key_path: Path, *, clips: int, truth: bool, overwrite: bool,
+                   attention_checks: int) -> None:
+    """make_study's checks of its arguments and outputs, before anything is read or rendered."""
     from realm_sim.util import check_writable
 
-    out = Path(out)
-    key_path = Path(key_path) if key_path is not None else default_key_path(out)
     if key_path.resolve().is_relative_to(out.resolve()):
         raise InputError(f"{key_path}: the answer key must be kept apart, outside the rater folder {out}")
     if not methods and not truth:
@@ -233,6 +216,65 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
         raise InputError(f"{key_path}: the answer key is a file; this is a folder")
     refuse_overwriting_inputs(key_path, itertools.chain(Path(data).rglob("*"),
                                                      *(Path(folder).rglob("*") for folder in methods.values())))
+
+
+def _load_motions(dataset, split: str, methods: dict, by_id: dict, truth: bool) -> dict[str, dict]:
+    """Clip id -> method name -> its motion (TRUTH: the data set's listener), each at the data set's rate."""
+    from realm_sim.motion import load_motion_npz
+
+    motions = {}
+    for clip_id, clip in by_id.items():
+        motions[clip_id] = {name: load_motion_npz(Path(folder) / split / f"{clip_id}.npz")
+                            for name, folder in methods.items()}
+        if truth:
+            motions[clip_id][TRUTH] = clip.listener_motion
+        for name, motion in motions[clip_id].items():
+            if abs(motion.fps - dataset.fps) > 1e-6:
+                raise InputError(f"method '{name}', clip '{clip_id}': {motion.fps} fps, "
+                                 f"the data set is {dataset.fps} fps")
+    return motions
+
+
+def _plan_clips(chosen: list[str], names: list[str], attention_checks: int, rng) -> dict[str, dict]:
+    """Study clip id -> {"source", "video", "panels"} (+ "attention": the asked score) in the study's order:
+    the chosen clips, with `attention_checks` repeats of random chosen clips at random places."""
+    total = len(chosen) + attention_checks
+    study_ids = [f"clip{i + 1:0{max(2, len(str(total)))}d}" for i in range(total)]
+    panels = assign_panels(names, study_ids, rng)
+    checks = set(rng.choice(total, size=attention_checks, replace=False).tolist())
+    sources = iter(chosen)
+    key_clips = {}
+    for i, sid in enumerate(study_ids):
+        entry = {"source": chosen[int(rng.integers(len(chosen)))] if i in checks else next(sources),
+                 "video": f"{VIDEOS_DIR}/{sid}.mp4", "panels": panels[sid]}
+        if i in checks:
+            entry["attention"] = int(rng.choice([1, 2, 4, 5]))  # not 3, the easy middle answer
+        key_clips[sid] = entry
+    return key_clips
+
+
+def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.PathLike], *, clips: int,
+               out: str | os.PathLike, key_path: str | os.PathLike | None = None, seed: int = 0,
+               truth: bool = False, size: tuple[int, int] = (320, 320), camera: str | None = None,
+               spec_path=None, rules_path=None, overwrite: bool = False, progress: bool = False,
+               attention_checks: int = 0) -> MadeStudy:
+    """Render `clips` random clips of `split`, the methods side by side in a random order per clip.
+
+    `methods` maps a name to a policy's batch output folder (`<folder>/<split>/<clip>.npz`); with
+    `truth` the data set's listener motion is one more method, named TRUTH. Clips are drawn from
+    those every method has. `attention_checks` more clips (a random chosen clip each, at random places
+    in the clip order) carry a caption asking for one score. Everything is checked (folders, motions,
+    frame rates) before rendering.
+    """
+    from realm_sim.apps.demo import render_panels
+    from realm_sim.data.datasets import open_dataset
+    from realm_sim.grounding.retarget import load_rules
+    from realm_sim.spec import load_spec
+
+    out = Path(out)
+    key_path = Path(key_path) if key_path is not None else default_key_path(out)
+    _check_request(data, methods, out, key_path, clips=clips, truth=truth, overwrite=overwrite,
+                   attention_checks=attention_checks)
     spec = load_spec(spec_path) if spec_path is not None else load_spec()
     rules = load_rules(rules_path, channels=spec.names) if rules_path is not None else None
     dataset = open_dataset(data)
@@ -253,28 +295,8 @@ def make_study(data: str | os.PathLike, split: str, methods: dict[str, str | os.
     chosen = [common[i] for i in sorted(rng.choice(len(common), size=clips, replace=False))]
     by_id = {clip_id: dataset.clip(split, clip_id) for clip_id in chosen}  # only the clips the study shows
     names = list(methods) + ([TRUTH] if truth else [])
-    motions = {}
-    for clip_id in chosen:
-        motions[clip_id] = {name: load_motion_npz(Path(folder) / split / f"{clip_id}.npz")
-                            for name, folder in methods.items()}
-        if truth:
-            motions[clip_id][TRUTH] = by_id[clip_id].listener_motion
-        for name, motion in motions[clip_id].items():
-            if abs(motion.fps - dataset.fps) > 1e-6:
-                raise InputError(f"method '{name}', clip '{clip_id}': {motion.fps} fps, "
-                                 f"the data set is {dataset.fps} fps")
-    total = clips + attention_checks
-    study_ids = [f"clip{i + 1:0{max(2, len(str(total)))}d}" for i in range(total)]
-    panels = assign_panels(names, study_ids, rng)
-    checks = set(rng.choice(total, size=attention_checks, replace=False).tolist())
-    sources = iter(chosen)
-    key_clips = {}
-    for i, sid in enumerate(study_ids):
-        entry = {"source": chosen[int(rng.integers(clips))] if i in checks else next(sources),
-                 "video": f"{VIDEOS_DIR}/{sid}.mp4", "panels": panels[sid]}
-        if i in checks:
-            entry["attention"] = int(rng.choice([1, 2, 4, 5]))  # not 3, the easy middle answer
-        key_clips[sid] = entry
+    motions = _load_motions(dataset, split, methods, by_id, truth)
+    key_clips = _plan_clips(chosen, names, attention_checks, rng)
     with output_folder(out, overwrite=overwrite, inputs=(data, *methods.values(), spec_path, rules_path)) as tmp:
         (tmp / VIDEOS_DIR).mkdir()
         for sid, entry in key_clips.items():
