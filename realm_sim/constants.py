@@ -1,11 +1,21 @@
 """Names and paths shared by every stage: ARKit blendshapes, robot channels, model files."""
 
+from importlib.resources import files
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-ROOT_DIR = PACKAGE_DIR.parent
-MODELS_DIR = ROOT_DIR / "models"
-ASSETS_DIR = ROOT_DIR / "assets"
+ROOT_DIR = PACKAGE_DIR.parent  # the repository root in a checkout (site-packages when installed)
+
+
+def _data_dir(name: str) -> Path:
+    """models/ or assets/: the wheel's copy (realm_sim/_data/NAME, pyproject.toml maps it there) when
+    installed, else the checkout's top-level folder (an editable install, or the source tree on sys.path)."""
+    installed = files("realm_sim") / "_data" / name
+    return Path(str(installed)) if installed.is_dir() else ROOT_DIR / name
+
+
+MODELS_DIR = _data_dir("models")
+ASSETS_DIR = _data_dir("assets")
 
 ROBOT_XML = MODELS_DIR / "ameca_head_skin.xml"  # the skinned face (the default)
 SCENE_XML = MODELS_DIR / "scene.xml"

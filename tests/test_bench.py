@@ -1,4 +1,5 @@
-"""`realm-sim bench` on a tiny workload: every figure is measured, printed, and written to its docs block."""
+"""`realm-sim bench` on a tiny workload: every figure is measured, printed, written to --out and --json, and to
+its block of a --docs page; nothing is written where not asked, nor over an existing file without --overwrite."""
 
 from __future__ import annotations
 
@@ -16,12 +17,17 @@ def test_bench_measures_everything_and_updates_its_block(tmp_path, capsys):
     docs = tmp_path / "BENCHMARKS.md"
     docs.write_text("# Benchmarks\n\n## Twin (issue 2)\n\nother engineers' figures\n")
     out = tmp_path / "bench.json"
+    report = tmp_path / "report" / "bench.md"
     args = ["bench", "--seconds", "1", "--size", "64x48", "--batch", "2", "--repeats", "1",
-            "--docs", str(docs), "--json", str(out)]
+            "--docs", str(docs), "--json", str(out), "--out", str(report)]
     assert main(args) == 0
     printed = capsys.readouterr().out
     for row in ROWS:
         assert row in printed, row
+    markdown = report.read_text()
+    assert markdown.startswith("# realm-sim bench\n") and "<!-- bench:cpu:begin -->" in markdown
+    assert all(row in markdown for row in ROWS)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["BENCHMARKS.md", "bench.json", "bench.md", "report"]
     results = json.loads(out.read_text())
     assert results["frames"] == 30 and results["machine"]["cores"] >= 1
     for key in ("model_cpu", "stream", "ground", "twin", "twin_render", "render", "demo"):
@@ -39,10 +45,25 @@ def test_bench_measures_everything_and_updates_its_block(tmp_path, capsys):
 
 
 def test_bench_refuses_bad_options(tmp_path, capsys):
-    assert main(["bench", "--seconds", "0.2", "--no-docs"]) == 2
-    assert main(["bench", "--seconds", "1e9", "--no-docs"]) == 2
+    assert main(["bench", "--seconds", "0.2"]) == 2
+    assert main(["bench", "--seconds", "1e9"]) == 2
     (tmp_path / "binary.md").write_bytes(b"\x00\xff\xfe")
     assert main(["bench", "--docs", str(tmp_path / "binary.md")]) == 2
     assert "binary.md: cannot read the benchmarks page" in capsys.readouterr().err
     assert main(["bench", "--docs", str(tmp_path / "missing.md")]) == 2
     assert "benchmarks page not found" in capsys.readouterr().err
+
+
+def test_bench_refuses_existing_outputs_before_benchmarking(tmp_path, capsys):
+    """An existing --out or --json is kept without --overwrite; a folder, or one file named twice, is refused."""
+    for option in ("--out", "--json"):
+        path = tmp_path / f"existing{option}"
+        path.write_text("the user's file\n")
+        assert main(["bench", option, str(path)]) == 2
+        assert "exists (pass --overwrite to replace it)" in capsys.readouterr().err
+        assert path.read_text() == "the user's file\n"
+    assert main(["bench", "--out", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    same = str(tmp_path / "same.md")
+    assert main(["bench", "--out", same, "--json", same]) == 2
+    assert "must be different files" in capsys.readouterr().err

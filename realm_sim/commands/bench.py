@@ -1,8 +1,9 @@
-"""Benchmark the whole pipeline in one run and record it in docs/BENCHMARKS.md with the machine.
+"""Benchmark the whole pipeline in one run, with the machine it ran on; the table is printed, and written where asked.
 
 Usage:
-    realm-sim bench                          # 30 s of the bundled speech; updates docs/BENCHMARKS.md
-    realm-sim bench --seconds 10 --no-docs --json bench.json
+    realm-sim bench                                   # 30 s of the bundled speech; prints the table
+    realm-sim bench --out bench.md --json bench.json  # also writes it as markdown and the figures as JSON
+    realm-sim bench --docs docs/BENCHMARKS.md         # rewrites this machine kind's block of a benchmarks page
 
 Measures: REALM throughput (frames/s, batch 1 with one and with all torch threads, and batched),
 streaming per-frame compute and latency, grounding throughput, the twin's real-time factor without and
@@ -14,7 +15,6 @@ figure. With CUDA present the model rows are measured on the GPU too, in a colum
 from __future__ import annotations
 
 import json
-import os
 import platform
 import resource
 import subprocess
@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from realm_sim import constants
 from realm_sim.atomic import atomic_path
 from realm_sim.commands._types import between
 from realm_sim.errors import InputError
+from realm_sim.machine import cpu_count, cpu_model, load_average
+from realm_sim.util import check_writable
 
-DOCS = constants.ROOT_DIR / "docs" / "BENCHMARKS.md"
 MIN_SECONDS, MAX_SECONDS = 1.0, 3600.0  # speech benchmarked (the default is 30 s)
 SECTION = "## Demo and end-to-end"
 REAL_TIME_GOAL = 50.0  # everything but rendering and streaming, x real time
@@ -43,12 +43,15 @@ def add_arguments(parser) -> None:
                         help="speech length (default: 30 s of the bundled example)")
     parser.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint (default: REALM's in assets/)")
     parser.add_argument("--size", default="640x480", help="render size WxH (default: 640x480, the demo's)")
-    parser.add_argument("--batch", type=between(1, 4096), default=32, help="clips per batch for batched throughput (default: 32)")
+    parser.add_argument("--batch", type=between(1, 4096), default=32,
+                        help="clips per batch for batched throughput (default: 32)")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per figure, best kept (default: 3)")
-    parser.add_argument("--docs", type=Path, default=DOCS,
-                        help="benchmarks page to update (default: docs/BENCHMARKS.md)")
-    parser.add_argument("--no-docs", dest="update_docs", action="store_false", help="print only")
+    parser.add_argument("--out", type=Path, default=None, help="also write the table and its machine as markdown")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out or --json file")
+    parser.add_argument("--docs", type=Path, default=None,
+                        help="an existing benchmarks page whose block for this machine kind (CPU only / GPU) is "
+                             "rewritten, the rest kept (e.g. docs/BENCHMARKS.md of a checkout)")
 
 
 def _best(fn, repeats: int, warmup: bool = True) -> tuple[float, float]:
@@ -67,19 +70,16 @@ def machine() -> dict:
     """What the figures were measured on."""
     import torch
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     from realm_sim.twin import gl
 
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
-    return {"cpu": cpu, "cores": os.cpu_count(), "gpu": gpu, "gl": gl.backend(), "torch": torch.__version__,
-            "python": platform.python_version(), "load_average_start": round(os.getloadavg()[0], 1)}
+    return {"cpu": cpu_model(), "cores": cpu_count(), "gpu": gpu, "gl": gl.backend(), "torch": torch.__version__,
+            "python": platform.python_version(), "load_average_start": _load()}
+
+
+def _load() -> float | None:
+    load = load_average()
+    return None if load is None else round(load, 1)
 
 
 def speech(seconds: float) -> tuple[np.ndarray, int]:
@@ -180,22 +180,14 @@ def run(args) -> int:
     from realm_sim.apps.demo import load_policy_for_robot
     from realm_sim.audio import audio_features, save_wav
     from realm_sim.spec import load_spec
-    from realm_sim.util import check_writable, parse_size
+    from realm_sim.util import parse_size
 
     if not MIN_SECONDS <= args.seconds <= MAX_SECONDS:
         raise InputError(f"--seconds: {MIN_SECONDS:g} to {MAX_SECONDS:g} s of speech, got {args.seconds}")
     if args.repeats < 1:
         raise InputError("--repeats must be at least 1")
     size = parse_size(args.size)
-    if args.update_docs and not args.docs.is_file():
-        raise InputError(f"{args.docs}: benchmarks page not found (pass --docs or --no-docs)")
-    if args.update_docs:
-        try:  # read before the minutes of benchmarking, so a bad page fails at once
-            args.docs.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            raise InputError(f"{args.docs}: cannot read the benchmarks page ({err.__class__.__name__})") from None
-    if args.json is not None:
-        check_writable(args.json, True, "JSON file")
+    check_outputs(args)
     import torch
 
     policy = load_policy_for_robot(args.checkpoint)
@@ -229,16 +221,49 @@ def run(args) -> int:
     print("demo (a separate process, video included) ...", flush=True)
     # The same checkpoint file as the model rows (policy.source is the path it was loaded from).
     results["demo"] = bench_demo(samples, rate, size, getattr(policy, "source", args.checkpoint), save_wav)
-    results["machine"]["load_average_end"] = round(os.getloadavg()[0], 1)
+    results["machine"]["load_average_end"] = _load()
     table = format_table(results, args.batch)
     print(table)
+    write_outputs(args, results, table)
+    return 0
+
+
+def check_outputs(args) -> None:
+    """Fail before the minutes of benchmarking: --out and --json new files (or --overwrite) in writable
+    folders, and different from each other and from --docs; --docs an existing page that reads as text."""
+    files = [(path, what) for path, what in ((args.out, "markdown file"), (args.json, "JSON file")) if path is not None]
+    for path, what in files:
+        if path.is_dir():
+            raise InputError(f"{path}: is a folder; give a file name for the {what}")
+        check_writable(path, args.overwrite, what)
+    named = [path.resolve() for path, _ in files] + ([args.docs.resolve()] if args.docs is not None else [])
+    if len(set(named)) < len(named):
+        raise InputError("--out, --json and --docs must be different files")
+    if args.docs is None:
+        return
+    if not args.docs.is_file():
+        raise InputError(f"{args.docs}: benchmarks page not found (--docs updates an existing page; --out writes "
+                         "a new file)")
+    try:
+        args.docs.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"{args.docs}: cannot read the benchmarks page ({err.__class__.__name__})") from None
+
+
+def write_outputs(args, results: dict, table: str) -> None:
+    """The markdown report (--out), the figures (--json) and the benchmarks page's block (--docs), each written
+    atomically."""
+    if args.out is not None:
+        with atomic_path(args.out) as tmp:
+            tmp.write_text(f"# realm-sim bench\n\n{docs_block(results, table, args)[2]}\n", encoding="utf-8")
+        print(f"wrote {args.out}")
     if args.json is not None:
         with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps(results, indent=2) + "\n")
-    if args.update_docs:
+            tmp.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {args.json}")
+    if args.docs is not None:
         update_docs(args.docs, results, table, args)
         print(f"updated {args.docs}")
-    return 0
 
 
 def bench_pipeline(policy, features: np.ndarray, spec, size: tuple[int, int], repeats: int) -> dict:
@@ -359,8 +384,9 @@ def format_table(r: dict, batch: int) -> str:
     return "\n".join(lines)
 
 
-def update_docs(path: Path, r: dict, table: str, args) -> None:
-    """Replace this machine kind's block in the "Demo and end-to-end" section (added at the end if absent)."""
+def docs_block(r: dict, table: str, args) -> tuple[str, str, str]:
+    """(begin marker, end marker, block): the machine, the command, the goals and the table, between the markers
+    of this machine kind (CPU only / GPU)."""
     info = r["machine"]
     kind = "gpu" if info["gpu"] else "cpu"
     begin, end = f"<!-- bench:{kind}:begin -->", f"<!-- bench:{kind}:end -->"
@@ -384,14 +410,20 @@ def update_docs(path: Path, r: dict, table: str, args) -> None:
         table,
         end,
     ])
+    return begin, end, block
+
+
+def update_docs(path: Path, r: dict, table: str, args) -> None:
+    """Replace this machine kind's block in the "Demo and end-to-end" section (added at the end if absent)."""
+    begin, end, block = docs_block(r, table, args)
     text = path.read_text(encoding="utf-8")
     if SECTION not in text:
         text = text.rstrip("\n") + f"\n\n{SECTION}\n\n" \
-            "Measured by `realm-sim bench` (realm_sim/commands/bench.py), which rewrites the block of the machine " \
-            "kind it ran on.\n"
+            "Measured by `realm-sim bench --docs PAGE` (realm_sim/commands/bench.py), which rewrites the block of " \
+            "the machine kind it ran on.\n"
     if begin in text and end in text:
         text = text[:text.index(begin)] + block + text[text.index(end) + len(end):]
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     with atomic_path(path) as tmp:
-        tmp.write_text(text)
+        tmp.write_text(text, encoding="utf-8")
