@@ -356,11 +356,111 @@ def _wait(condition, what, timeout=10.0):
     return value
 
 
-def test_rating_page_in_a_browser(tmp_path, study_inputs, browser, capsys):
-    """A rater's whole session: id, every score through the page's controls, a reload, a refusal, the sheet."""
+class _Page:
+    """The rating page in the browser: its score groups, clicks, checked scores and title."""
+
+    def __init__(self, driver):
+        from selenium.webdriver.common.by import By
+
+        self.driver, self.by = driver, By
+
+    def group(self, panel, criterion):
+        return self.driver.find_element(self.by.CSS_SELECTOR,
+                                        f"#ratings fieldset[data-panel='{panel}'][data-criterion='{criterion}']")
+
+    def click(self, panel, criterion, value):
+        self.group(panel, criterion).find_element(self.by.XPATH, f".//label[input[@value='{value}']]").click()
+
+    def checked(self):
+        return {(g.get_attribute("data-panel"), g.get_attribute("data-criterion")): int(i.get_attribute("value"))
+                for g in self.driver.find_elements(self.by.CSS_SELECTOR, "#ratings fieldset.score")
+                for i in g.find_elements(self.by.CSS_SELECTOR, "input:checked")}
+
+    def title(self):
+        return self.driver.find_element(self.by.ID, "clip-title").text
+
+
+def _check_video(driver, entry, out, width, first: bool):
+    """The browser plays the video study make wrote: decoded frames of the right size, no error; on the first
+    clip also its audio, and the layout at 1280x720."""
+    from selenium.webdriver.common.by import By
+
+    video = driver.find_element(By.ID, "video")
+    state = _wait(lambda: driver.execute_script(
+        "const v = arguments[0]; return (v.readyState >= 2 || v.error) && "
+        "[v.readyState, v.error && v.error.message, v.videoWidth, v.currentSrc]", video), "the video")
+    assert state[1] is None and state[2] == 3 * width and state[3] == (out / entry["video"]).as_uri(), state
+    if first:
+        driver.execute_script("arguments[0].muted = true; arguments[0].play()", video)
+        _wait(lambda: driver.execute_script("return arguments[0].webkitAudioDecodedByteCount > 0 "
+                                            "&& arguments[0].currentTime > 0.2", video), "audio and frames")
+        driver.execute_script("arguments[0].pause(); arguments[0].muted = false", video)
+        page = driver.execute_script(  # at 1280x720 the video, every score and Next are in view
+            "const r = e => document.getElementById(e).getBoundingClientRect();"
+            "return [r('video').height, r('video').right, r('next').bottom, innerWidth, innerHeight]")
+        assert page[0] >= 144 and page[1] <= page[3] and page[2] <= page[4], page
+    return video
+
+
+def _rate_half_then_reload(driver, page, cells, entry, i, n_clips, wanted, video):
+    """Half of clip 2 by mouse, a reload (nothing lost, the id not asked again), the rest by keyboard."""
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys
+
+    for p, c in cells[:6]:
+        page.click(p, c, wanted(entry, p, i))
+    before = page.checked()
+    if SCREENSHOT:
+        driver.execute_script("arguments[0].currentTime = arguments[0].duration", video)
+        time.sleep(1.0)
+        driver.save_screenshot(SCREENSHOT)
+    driver.refresh()
+    assert page.title() == f"Clip 2 of {n_clips}" and page.checked() == before and len(before) == 6
+    assert not driver.find_element(By.ID, "intro").is_displayed()
+    assert "Rater rater7" in driver.find_element(By.ID, "rater-shown").text
+    assert driver.find_element(By.ID, "progress-text").text == f"1 of {n_clips} clips rated"
+    for p, c in cells[6:]:  # the rest by keyboard: focus 1, Space picks it, each arrow moves one up
+        driver.execute_script("arguments[0].focus()",
+                              page.group(p, c).find_element(By.CSS_SELECTOR, "input[value='1']"))
+        ActionChains(driver).send_keys(Keys.SPACE + Keys.ARROW_RIGHT * (wanted(entry, p, i) - 1)).perform()
+    driver.execute_script("document.getElementById('next').focus()")
+    ActionChains(driver).send_keys(Keys.ENTER).perform()
+
+
+def _check_saved_sheet(driver, downloads, key, wanted, n_clips):
+    """Save: the browser's download is the sheet, with every score the test gave."""
+    from selenium.webdriver.common.by import By
+
+    assert driver.find_element(By.ID, "done").is_displayed()
+    assert (f"All {n_clips} clips rated: {3 * n_clips} panels, {12 * n_clips} scores"
+            in driver.find_element(By.ID, "done-text").text)
+    assert len(driver.find_elements(By.CSS_SELECTOR, "#summary-body tr")) == 3 * n_clips
+    driver.find_element(By.ID, "save").click()
+    sheet = downloads / "ratings_rater7.csv"
+    _wait(lambda: sheet.is_file() and not list(downloads.glob("*.crdownload")), "the saved sheet")
+    assert "Saved ratings_rater7.csv" in driver.find_element(By.ID, "saved").text
+    with open(sheet, newline="") as f:
+        rows = list(csv.reader(f))
+    assert tuple(rows[0]) == study.SHEET_COLUMNS and len(rows) == 1 + 3 * n_clips
+    for rater, clip, panel, *scores in rows[1:]:
+        i = list(key["clips"]).index(clip)
+        assert rater == "rater7" and scores == [str(wanted(key["clips"][clip], panel, i))] * 4
+
+
+def _check_requests(driver, out, key):
+    """Every request the page made (DevTools' log): its folder, its download, the browser's media-control icons."""
+    requests = [m["params"] for m in (json.loads(e["message"])["message"] for e in driver.get_log("performance"))
+                if m["method"] == "Network.requestWillBeSent"
+                and m["params"].get("documentURL", "").startswith(out.as_uri())]
+    urls = {r["request"]["url"] for r in requests}
+    assert {(out / e["video"]).as_uri() for e in key["clips"].values()} <= urls
+    assert not [u for u in urls if not u.startswith((out.as_uri() + "/", "blob:", "data:image/svg+xml"))], urls
+
+
+def test_rating_page_in_a_browser(tmp_path, study_inputs, browser, capsys):
+    """A rater's whole session: id, every score through the page's controls, a reload, a refusal, the sheet."""
+    from selenium.webdriver.common.by import By
 
     driver, downloads = browser
     root, methods = study_inputs
@@ -376,21 +476,7 @@ def test_rating_page_in_a_browser(tmp_path, study_inputs, browser, capsys):
     def wanted(entry, panel, i):  # one less on every other clip; an attention check gets what it asks for
         return entry.get("attention") or best[entry["panels"][panel]] - i % 2
 
-    def group(panel, criterion):
-        return driver.find_element(By.CSS_SELECTOR,
-                                   f"#ratings fieldset[data-panel='{panel}'][data-criterion='{criterion}']")
-
-    def click(panel, criterion, value):
-        group(panel, criterion).find_element(By.XPATH, f".//label[input[@value='{value}']]").click()
-
-    def checked():
-        return {(g.get_attribute("data-panel"), g.get_attribute("data-criterion")): int(i.get_attribute("value"))
-                for g in driver.find_elements(By.CSS_SELECTOR, "#ratings fieldset.score")
-                for i in g.find_elements(By.CSS_SELECTOR, "input:checked")}
-
-    def title():
-        return driver.find_element(By.ID, "clip-title").text
-
+    page = _Page(driver)
     cells = [(p, c) for p in "ABC" for c in study.CRITERIA]
     driver.get((out / study.PAGE_FILE).as_uri())
     assert "naturalness" in driver.find_element(By.ID, "criteria").text.lower()
@@ -402,76 +488,26 @@ def test_rating_page_in_a_browser(tmp_path, study_inputs, browser, capsys):
     driver.find_element(By.ID, "start").click()
 
     for i, (clip, entry) in enumerate(clips):
-        assert title() == f"Clip {i + 1} of {len(clips)}"
+        assert page.title() == f"Clip {i + 1} of {len(clips)}"
         assert [h.text for h in driver.find_elements(By.CSS_SELECTOR, "#ratings-head th")][1:] == [
             f"Panel {p}" for p in entry["panels"]]
-        # the browser plays the video study make wrote: decoded frames of the right size, no error
-        video = driver.find_element(By.ID, "video")
-        state = _wait(lambda: driver.execute_script(
-            "const v = arguments[0]; return (v.readyState >= 2 || v.error) && "
-            "[v.readyState, v.error && v.error.message, v.videoWidth, v.currentSrc]", video), "the video")
-        assert state[1] is None and state[2] == 3 * width and state[3] == (out / entry["video"]).as_uri(), state
-        if i == 0:
-            driver.execute_script("arguments[0].muted = true; arguments[0].play()", video)
-            _wait(lambda: driver.execute_script("return arguments[0].webkitAudioDecodedByteCount > 0 "
-                                                "&& arguments[0].currentTime > 0.2", video), "audio and frames")
-            driver.execute_script("arguments[0].pause(); arguments[0].muted = false", video)
-            page = driver.execute_script(  # at 1280x720 the video, every score and Next are in view
-                "const r = e => document.getElementById(e).getBoundingClientRect();"
-                "return [r('video').height, r('video').right, r('next').bottom, innerWidth, innerHeight]")
-            assert page[0] >= 144 and page[1] <= page[3] and page[2] <= page[4], page
-        if i == 1:  # half by mouse, then reload: nothing lost, the id not asked again
-            for p, c in cells[:6]:
-                click(p, c, wanted(entry, p, i))
-            before = checked()
-            if SCREENSHOT:
-                driver.execute_script("arguments[0].currentTime = arguments[0].duration", video)
-                time.sleep(1.0)
-                driver.save_screenshot(SCREENSHOT)
-            driver.refresh()
-            assert title() == f"Clip 2 of {len(clips)}" and checked() == before and len(before) == 6
-            assert not driver.find_element(By.ID, "intro").is_displayed()
-            assert "Rater rater7" in driver.find_element(By.ID, "rater-shown").text
-            assert driver.find_element(By.ID, "progress-text").text == f"1 of {len(clips)} clips rated"
-            for p, c in cells[6:]:  # the rest by keyboard: focus 1, Space picks it, each arrow moves one up
-                driver.execute_script("arguments[0].focus()",
-                                      group(p, c).find_element(By.CSS_SELECTOR, "input[value='1']"))
-                ActionChains(driver).send_keys(Keys.SPACE + Keys.ARROW_RIGHT * (wanted(entry, p, i) - 1)).perform()
-            driver.execute_script("document.getElementById('next').focus()")
-            ActionChains(driver).send_keys(Keys.ENTER).perform()
+        video = _check_video(driver, entry, out, width, first=i == 0)
+        if i == 1:
+            _rate_half_then_reload(driver, page, cells, entry, i, len(clips), wanted, video)
             continue
         last = i == len(clips) - 1
         for p, c in cells[:-1] if last else cells:
-            click(p, c, wanted(entry, p, i))
+            page.click(p, c, wanted(entry, p, i))
         if last:  # one score missing: Finish is refused, naming it
             driver.find_element(By.ID, "next").click()
             error = driver.find_element(By.ID, "clip-error").text
-            assert title() == f"Clip {i + 1} of {len(clips)}" and "Missing: panel C (preference)" in error
-            assert group("C", "preference").get_attribute("aria-invalid") == "true"
-            click("C", "preference", wanted(entry, "C", i))
+            assert page.title() == f"Clip {i + 1} of {len(clips)}" and "Missing: panel C (preference)" in error
+            assert page.group("C", "preference").get_attribute("aria-invalid") == "true"
+            page.click("C", "preference", wanted(entry, "C", i))
         driver.find_element(By.ID, "next").click()
 
-    assert driver.find_element(By.ID, "done").is_displayed()
-    assert (f"All {len(clips)} clips rated: {3 * len(clips)} panels, {12 * len(clips)} scores"
-            in driver.find_element(By.ID, "done-text").text)
-    assert len(driver.find_elements(By.CSS_SELECTOR, "#summary-body tr")) == 3 * len(clips)
-    driver.find_element(By.ID, "save").click()
-    sheet = downloads / "ratings_rater7.csv"
-    _wait(lambda: sheet.is_file() and not list(downloads.glob("*.crdownload")), "the saved sheet")
-    assert "Saved ratings_rater7.csv" in driver.find_element(By.ID, "saved").text
-    with open(sheet, newline="") as f:
-        rows = list(csv.reader(f))
-    assert tuple(rows[0]) == study.SHEET_COLUMNS and len(rows) == 1 + 3 * len(clips)
-    for rater, clip, panel, *scores in rows[1:]:
-        i = list(key["clips"]).index(clip)
-        assert rater == "rater7" and scores == [str(wanted(key["clips"][clip], panel, i))] * 4
-    # every request the page made (DevTools' log): its folder, its download, the browser's media-control icons
-    requests = [m["params"] for m in (json.loads(e["message"])["message"] for e in driver.get_log("performance"))
-                if m["method"] == "Network.requestWillBeSent"
-                and m["params"].get("documentURL", "").startswith(out.as_uri())]
-    urls = {r["request"]["url"] for r in requests}
-    assert {(out / e["video"]).as_uri() for e in key["clips"].values()} <= urls
-    assert not [u for u in urls if not u.startswith((out.as_uri() + "/", "blob:", "data:image/svg+xml"))], urls
+    _check_saved_sheet(driver, downloads, key, wanted, len(clips))
+    _check_requests(driver, out, key)
 
     capsys.readouterr()
     assert main(["study", "analyze", str(downloads), "--key", str(key_path)]) == 0  # the folder of returned sheets
