@@ -56,10 +56,8 @@ def switches(gf: bool, sa: bool) -> dict:
 
 
 def main() -> None:
-    args = common.parser(__doc__).parse_args()
-    scale, results = common.setup(args)
-    timer = common.Timer()
-    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
+    run = common.start(__doc__)
+    args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
     combos = {}
     for gf, rm, sa in itertools.product((False, True), repeat=3):
         ckpts = [combination_checkpoint(args.work, train, scale, seed, gf, rm, sa) for seed in scale.seeds]

@@ -37,9 +37,7 @@ def condition_motions(args, scale, train, data, clips) -> dict:
 
 
 def plot(raster: dict, fps: float, clip_id: str, path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     fig, ax = plt.subplots(figsize=(11, 4))
     labels = []
@@ -51,15 +49,12 @@ def plot(raster: dict, fps: float, clip_id: str, path) -> None:
     ax.invert_yaxis()
     ax.set_xlabel("time (s)")
     ax.set_title(f"Blinks on {clip_id} ({SPLIT}): each bar one detected blink")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    common.save_figure(fig, path)
 
 
 def main() -> None:
-    args = common.parser(__doc__).parse_args()
-    scale, results = common.setup(args)
-    timer = common.Timer()
+    run = common.start(__doc__)
+    args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
     from realm_sim.data.datasets import open_dataset
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
@@ -67,7 +62,6 @@ def main() -> None:
         FaceRenderer,
     )
 
-    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
     clips = open_dataset(data).clips(SPLIT)
     fps = clips[0].fps
     motions = condition_motions(args, scale, train, data, clips)

@@ -94,6 +94,44 @@ def parser(description: str) -> argparse.ArgumentParser:
     return p
 
 
+@dataclass
+class Start:
+    """What every experiment begins with: its arguments, scale, results folder, timer and benchmarks."""
+
+    args: argparse.Namespace
+    scale: Scale
+    results: Path
+    timer: "Timer"
+    train: Path  # the training benchmark (lag 8)
+    data: Path  # the evaluation benchmark (lag 8): its test and ood splits are scored
+
+
+def start(description: str) -> Start:
+    """Parse the common arguments, pick the scale, start the clock and make (or find) the lag-8 benchmarks."""
+    args = parser(description).parse_args()
+    scale, results = setup(args)
+    timer = Timer()
+    return Start(args, scale, results, timer, benchmark(args.work, scale),
+                 benchmark(args.work, scale, evaluation_set=True))
+
+
+def pyplot():
+    """matplotlib's pyplot on the file-only Agg backend."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def setup(args) -> tuple[Scale, Path]:
     scale = QUICK if args.quick else FULL
     results = args.results or (args.work / "quick_results" if args.quick else RESULTS_DIR)

@@ -77,9 +77,7 @@ def verdict(best: dict, seeds) -> str:
 
 
 def plot(sweep: dict, seeds, path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
     for ax, (key, label) in zip(axes, [("onset_error_frames", "onset error (frames)"),
@@ -96,9 +94,7 @@ def plot(sweep: dict, seeds, path) -> None:
         ax.set_title(f"{label}, mean ± std over seeds")
         ax.set_xticks(TAUS)
     axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    common.save_figure(fig, path)
 
 
 def main() -> None:

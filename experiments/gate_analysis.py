@@ -18,9 +18,7 @@ SPLIT = "test"
 
 
 def plot(gate: np.ndarray, onsets: np.ndarray, velocity: np.ndarray, fps: float, title: str, path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
 
     t = np.arange(len(gate)) / fps
     fig, ax = plt.subplots(figsize=(11, 3.2))
@@ -37,16 +35,12 @@ def plot(gate: np.ndarray, onsets: np.ndarray, velocity: np.ndarray, fps: float,
     ax2.set_ylabel("velocity")
     ax.set_title(title)
     ax.legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    common.save_figure(fig, path)
 
 
 def main() -> None:
-    args = common.parser(__doc__).parse_args()
-    scale, results = common.setup(args)
-    timer = common.Timer()
-    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
+    run = common.start(__doc__)
+    args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
     per_seed = {}
     for seed in scale.seeds:
         ckpt = common.realm_checkpoint(args.work, train, scale, seed)

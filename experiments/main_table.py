@@ -46,10 +46,8 @@ def run_method(work, train, data, scale, method) -> dict:
 
 
 def main() -> None:
-    args = common.parser(__doc__).parse_args()
-    scale, results = common.setup(args)
-    timer = common.Timer()
-    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
+    run = common.start(__doc__)
+    args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
     methods = {m: run_method(args.work, train, data, scale, m) for m in METHODS}
     rows = []
     for split in SPLITS:

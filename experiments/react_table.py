@@ -50,10 +50,8 @@ def score(data, split: str, samples: list) -> dict:
 
 
 def main() -> None:
-    args = common.parser(__doc__).parse_args()
-    scale, results = common.setup(args)
-    timer = common.Timer()
-    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
+    run = common.start(__doc__)
+    args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
     table = {}
     for split in SPLITS:
         appropriate_set(data, split)

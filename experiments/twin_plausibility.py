@@ -52,14 +52,12 @@ def aggregate(summaries: list[dict], blinks_motion: int, blinks_twin: int, durat
 
 
 def main() -> None:
-    args = common.parser(__doc__).parse_args()
-    scale, results = common.setup(args)
-    timer = common.Timer()
+    run = common.start(__doc__)
+    args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
     from realm_sim.data.datasets import open_dataset
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
 
-    train, data = common.benchmark(args.work, scale), common.benchmark(args.work, scale, evaluation_set=True)
     clips = open_dataset(data).clips(SPLIT)
     fps = clips[0].fps
     spec = load_spec()
