@@ -76,6 +76,20 @@ def test_step_response_reaches_and_holds(twin, name):
     assert twin.warnings() == {}
 
 
+def _track(twin, channel: int, command: np.ndarray) -> np.ndarray:
+    """From reset, one physics step per command value on `channel` (the rest at neutral): the achieved series."""
+    q0 = SPEC.vector("q0")
+    twin.reset()
+    achieved = []
+    for value in command:
+        u = q0.copy()
+        u[channel] = value
+        twin.set_command(u)
+        twin.step(1)
+        achieved.append(twin.achieved()[channel])
+    return np.array(achieved)
+
+
 def test_blink_and_nod_are_tracked(twin):
     """A 290 ms blink keeps >= 85% of its lid travel; a 2 Hz, 0.15 rad nod lags < 50 ms."""
     dt = 1.0 / SPEC.timing.physics_hz
@@ -84,28 +98,13 @@ def test_blink_and_nod_are_tracked(twin):
     t = np.arange(0, 0.6, dt)
     closing = np.where(t < 0.29, 0.5 - 0.5 * np.cos(2 * np.pi * t / 0.29), 0.0)  # 0 -> 1 -> 0
     lid_cmd = q0[lid] - closing * (q0[lid] - SPEC["eyelid_upper_left"].q_min)
-    twin.reset()
-    achieved = []
-    for value in lid_cmd:
-        u = q0.copy()
-        u[lid] = value
-        twin.set_command(u)
-        twin.step(1)
-        achieved.append(twin.achieved()[lid])
+    achieved = _track(twin, lid, lid_cmd)
     travel = q0[lid] - min(achieved)
     assert travel >= 0.85 * (q0[lid] - lid_cmd.min())
 
     t = np.arange(0, 2.0, dt)
     nod = 0.15 * np.sin(2 * np.pi * 2.0 * t)
-    twin.reset()
-    achieved = []
-    for value in nod:
-        u = q0.copy()
-        u[pitch] = value
-        twin.set_command(u)
-        twin.step(1)
-        achieved.append(twin.achieved()[pitch])
-    achieved = np.array(achieved)
+    achieved = _track(twin, pitch, nod)
     half = len(t) // 2  # skip the start-up transient
     lags = np.arange(0, round(0.1 / dt))
     errors = [np.abs(achieved[half:] - np.roll(nod, lag)[half:]).mean() for lag in lags]
