@@ -187,6 +187,16 @@ def test_batch_generate_one_file_per_clip(files, tmp_path):
     assert cli.main(["generate", "--data", str(data), "--checkpoint", str(files / "tiny.pt"), "--history",
                      str(history), "--out", str(tmp_path / "gen3")]) == 2  # batch mode seeds from the truth
     assert not (tmp_path / "gen2").exists() and not (tmp_path / "gen3").exists()
+    neutral = tmp_path / "neutral"  # --from-neutral: each clip as `generate --audio` starts it, seed + its index
+    assert cli.main(["generate", "--data", str(data), "--split", "test", "--checkpoint", str(files / "tiny.pt"),
+                     "--from-neutral", "--seed", "3", "--out", str(neutral)]) == 0
+    policy = RealmPolicy.load(files / "tiny.pt")
+    for i, clip in enumerate(ds.clips("test")):
+        alone = policy.generate(clip.speaker_features, clip.fps, history=None, seed=3 + i)
+        np.testing.assert_allclose(load_motion_npz(neutral / "test" / f"{clip.clip_id}.npz").expression,
+                                   alone.expression, atol=1e-5)
+    assert cli.main(["generate", "--audio", str(files / "speech.wav"), "--from-neutral", "--checkpoint",
+                     str(files / "tiny.pt"), "--out", str(tmp_path / "one.npz")]) == 2  # batch mode only
 
 
 @pytest.fixture(scope="module")
