@@ -10,7 +10,7 @@ sample of the method (the same layout as --pred), scored against the appropriate
 
 With --data, predictions are `<pred>/<split>/<clip>.npz` (a policy's batch output) or `<pred>/<clip>.npz`.
 With --gt, any folders of face-motion `.npz` files are matched by file name. Prints a table; the JSON
-holds raw values (tables show L1, FID_Δfm and pose FD ×100).
+holds raw values (tables show L1, FID_Δfm and pose FD ×100). The scoring is `realm_sim.evaluate` (docs/api.md).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import argparse
 import itertools
 from pathlib import Path
 
-from realm_sim import evaluation
+from realm_sim import api, evaluation
 from realm_sim.atomic import refuse_overwriting_inputs
 from realm_sim.data import appropriate
 from realm_sim.errors import InputError
@@ -47,8 +47,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--data needs --split")
     if args.data is not None and args.speaker:
         raise InputError("--speaker goes with --gt; a data set brings its own speaker motion")
-    if (args.samples or args.appropriate) and args.data is None:
-        raise InputError("--samples and --appropriate go with --data ROOT --split S (the appropriate set is the "
+    if (args.split or args.samples or args.appropriate) and args.data is None:
+        raise InputError("--split, --samples and --appropriate go with --data ROOT (the appropriate set is the "
                          "data set's)")
     if args.appropriate and not args.samples:
         raise InputError("--appropriate needs --samples (the method's samples to score against it)")
@@ -61,13 +61,8 @@ def run(args: argparse.Namespace) -> int:
     data_files = itertools.chain(Path(args.data).rglob("*") if args.data else (),
                                  Path(args.appropriate).rglob("*") if args.appropriate else ())
     refuse_overwriting_inputs(out, itertools.chain((f for d in folders for f in d.glob("*.npz")), data_files))
-    if args.data is not None:
-        paired = evaluation.pair_dataset(args.data, args.split, args.pred)
-        if args.samples:
-            evaluation.attach_react(paired, args.data, args.split, args.samples, args.appropriate)
-    else:
-        paired = evaluation.pair_folders(args.pred, args.gt, args.speaker)
-    report = evaluation.evaluate(paired)
+    report = api.evaluate(args.pred, args.gt, data=args.data, split=args.split, speaker=args.speaker,
+                          samples=args.samples, appropriate=args.appropriate)
     report["inputs"] = {"data": args.data, "split": args.split, "pred": args.pred, "gt": args.gt,
                         "speaker": args.speaker, "samples": args.samples,
                         "appropriate": args.appropriate or (str(appropriate.folder_of(args.data, args.split))

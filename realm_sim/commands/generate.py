@@ -10,7 +10,8 @@ gate per frame; no --history starts from the neutral face; no --checkpoint uses 
 robot-preset checkpoint in assets/. Batch: one file per clip, <out>/<split>/<clip>.npz, each clip
 seeded with its first ground-truth listener frame (with --from-neutral: started from the neutral face,
 as a user starts it) and with seed + its index in the split.
-A --policy that needs training is fitted on the data set's train split first.
+A --policy that needs training is fitted on the data set's train split first. The generation is
+`realm_sim.generate` (one clip) and `realm_sim.generate_split` (batch), docs/api.md.
 """
 
 from __future__ import annotations
@@ -37,33 +38,29 @@ def add_arguments(parser) -> None:
 
 
 def _policy(args, dataset=None):
-    from policies import load_policy, make_policy
-    from policies.realm import RealmPolicy
+    """The policy of --policy (fitted on the data set's train split), of --checkpoint, or the default."""
+    from realm_sim import api
 
     if args.policy and args.checkpoint:
         raise InputError("give --policy or --checkpoint, not both")
     if args.policy:
+        from policies import make_policy
+
         if dataset is None:
             raise InputError("--policy NAME needs --data to fit on (or pass a saved --checkpoint)")
         policy = make_policy(args.policy)
         policy.fit(dataset)
         return policy
-    if args.checkpoint:
-        return load_policy(args.checkpoint)
-    return RealmPolicy.load()
-
-
-def _check(policy, preset: str, expression_dim: int, pose_dim: int, audio_dim: int) -> None:
-    if hasattr(policy, "check_preset"):
-        policy.check_preset(preset, expression_dim, pose_dim, audio_dim)
+    return api.load_policy(args.checkpoint)
 
 
 def run(args) -> int:
     import torch
 
+    from realm_sim import api
     from realm_sim.motion import load_motion_npz, motion_npz_path, save_motion_npz
 
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)  # fitting a --policy; generation sets its own
 
     if bool(args.audio) == bool(args.data):
         raise InputError("give either --audio WAV (one clip) or --data ROOT (batch)")
@@ -74,23 +71,15 @@ def run(args) -> int:
         raise InputError("--history is for one clip (--audio): batch mode seeds each clip with its first "
                          "ground-truth frame")
     if args.audio:
-        from realm_sim.audio import audio_features, load_audio
-
         out = motion_npz_path(args.out)
         if out.is_dir():
             raise InputError(f"{out}: is a folder; give a file name ending in .npz")
         if (out.exists() or out.is_symlink()) and not args.overwrite:
             raise InputError(f"{out}: exists (pass --overwrite to replace it)")
         policy = _policy(args)
-        samples, rate = load_audio(args.audio)
-        features = audio_features(samples, rate, policy.fps)
         history = load_motion_npz(args.history) if args.history else None
-        if getattr(policy, "preset", "robot") != "robot":
-            raise InputError(f"{args.checkpoint}: --audio needs a robot-preset checkpoint (log-mel features); "
-                             f"this one is {policy.preset}")
-        _check(policy, "robot", 52, 3, features.shape[1])
         try:
-            motion = policy.generate(features, policy.fps, history=history, seed=args.seed)
+            motion = api.generate(args.audio, policy, seed=args.seed, history=history, threads=args.threads)
         except InputError as err:  # name the file a history problem comes from
             raise InputError(f"{args.history}: {err}" if args.history and str(err).startswith("history") else
                              str(err)) from None
@@ -98,27 +87,21 @@ def run(args) -> int:
         print(f"wrote {out}: {motion.frames} frames at {motion.fps:g} fps")
         return 0
 
-    from realm_sim.atomic import output_folder
+    from realm_sim.atomic import output_folder, refuse_overwriting_inputs
     from realm_sim.data.datasets import open_dataset
+    from realm_sim.util import check_writable
 
     dataset = open_dataset(args.data)
     split = args.split or "test"
-    clips = dataset.clips(split)
+    dataset.clips(split)  # a bad split or clip fails before a policy is fitted
+    target, inputs = Path(args.out) / split, (args.data, args.checkpoint)
+    check_writable(target, args.overwrite, "output folder")  # before the long work; output_folder checks again
+    refuse_overwriting_inputs(target, inputs)
     policy = _policy(args, dataset)
-    first = clips[0]
-    _check(policy, dataset.preset, first.listener_motion.expression.shape[1], first.listener_motion.pose.shape[1],
-           first.speaker_features.shape[1])
-    target = Path(args.out) / split
-    with output_folder(target, overwrite=args.overwrite, inputs=(args.data, args.checkpoint)) as tmp:
-        for i, clip in enumerate(clips):
-            truth = clip.listener_motion
-            history = None if args.from_neutral else type(truth)(truth.expression[:1], truth.pose[:1], truth.fps,
-                                                                 truth.names)
-            extra = {"speaker_motion": clip.speaker_motion} if getattr(policy, "needs_speaker_motion", False) else {}
-            motion = policy.generate(clip.speaker_features, clip.fps, history=history, seed=args.seed + i, **extra)
-            if motion.frames != clip.frames:
-                raise InputError(f"policy {policy.name}: {motion.frames} frames for clip {clip.clip_id} "
-                                 f"of {clip.frames} frames")
-            save_motion_npz(tmp / f"{clip.clip_id}.npz", motion)
-    print(f"wrote {len(clips)} clips to {target}")
+    motions = api.generate_split(dataset, policy, split=split, seed=args.seed, from_neutral=args.from_neutral,
+                                 threads=args.threads)
+    with output_folder(target, overwrite=args.overwrite, inputs=inputs) as tmp:
+        for clip_id, motion in motions.items():
+            save_motion_npz(tmp / f"{clip_id}.npz", motion)
+    print(f"wrote {len(motions)} clips to {target}")
     return 0
