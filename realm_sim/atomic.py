@@ -1,9 +1,11 @@
-"""Crash-safe files: written under a temporary name, then renamed; `.npz` read and written in one place."""
+"""Crash-safe files: written under a temporary name, then renamed; `.npz` and JSON written in one place."""
 
 from __future__ import annotations
 
 import contextlib
 import io
+import json
+import math
 import os
 import re
 import shutil
@@ -132,6 +134,30 @@ def load_npz(path: str | os.PathLike) -> dict:
         raise InputError(f"{path}: file not found") from None
     except Exception as err:  # zipfile, pickle and value errors of a corrupt file
         raise InputError(f"{path}: not a readable .npz file ({err})") from None
+
+
+def json_safe(x):
+    """`x` in JSON's types: mappings with string keys, lists for tuples and arrays, Python numbers, and None
+    for NaN and infinities."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    return x
+
+
+def write_json(obj, path: str | os.PathLike) -> None:
+    """Write `obj`, cleaned by `json_safe`, as indented JSON, atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(json_safe(obj), indent=2, allow_nan=False) + "\n")
 
 
 class _Loader(yaml.SafeLoader):

@@ -3,7 +3,6 @@ metrics of S samples per clip against the appropriate set; tables."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -12,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from realm_sim import detectors
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import json_safe
+from realm_sim.atomic import write_json as write_json  # re-exported: evaluation.write_json(report, path)
 from realm_sim.data import appropriate, synth
 from realm_sim.errors import InputError
 from realm_sim.evaluation import metrics, react_metrics
@@ -143,7 +143,7 @@ def evaluate(paired: PairedSet) -> dict:
     react = paired.samples is not None and paired.appropriate is not None
     report["react"] = react_metrics.react_metrics(paired.samples, paired.appropriate, paired.speaker) \
         if react else None
-    return _json_safe(report)
+    return json_safe(report)
 
 
 RESPONSE_FRAMES = 20  # a cue's response: the largest rise within this many frames after it
@@ -246,26 +246,6 @@ def gate_report(paired: PairedSet, n_shifts: int = 200, seed: int = 0) -> dict:
 
 def _abs_diff(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) else abs(a - b)
-
-
-def _json_safe(x):
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _json_safe(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, float, np.integer, np.floating)):
-        return metrics.json_number(x)
-    return x
-
-
-def write_json(report: dict, path: str | os.PathLike) -> None:
-    """Write a report atomically."""
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(json.dumps(_json_safe(report), indent=2, allow_nan=False) + "\n")
 
 
 def cell(value: float | None, metric: str, block: str, std: float | None = None) -> str:
