@@ -115,7 +115,7 @@ def test_l1_finetuning_phase_fits_with_l1_and_resumes_bit_exactly(tmp_path):
 
 @pytest.mark.parametrize("model, message", [({"heads": 2}, "alibi_slopes has 4 slopes for 2 heads"),
                                             ({"width": 30}, "width 30 is not a multiple of heads 4"),
-                                            ({"lstm_width": 8}, "unknown REALM config fields: lstm_width"),
+                                            ({"lstm_width": 8}, "REALM config: unknown fields lstm_width"),
                                             ({"width": 0}, "width must be an integer >= 1, got 0"),
                                             ({"decoder_layers": 0}, "decoder_layers must be an integer >= 1"),
                                             ({"lstm_hidden": 2.5}, "lstm_hidden must be an integer"),

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from policies.realm.model import PAPER_CODE_CHOICES, RealmConfig, RealmGenerator
+from policies.realm.model import PAPER_CODE_CHOICES, RealmConfig, RealmGenerator, checked_fields
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 
@@ -41,7 +41,7 @@ class Normalization:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Normalization":
-        return cls(**{k: torch.as_tensor(d[k]).float() for k in cls.__dataclass_fields__})
+        return cls(**{k: torch.as_tensor(v).float() for k, v in checked_fields(cls, d, "normalization").items()})
 
     def audio(self, features: torch.Tensor) -> torch.Tensor:
         """Normalised speaker features, clamped to +-10 std so that out-of-range audio stays bounded."""

@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from policies.realm.events import REACTIONS, EventStatistics, event_count
+from realm_sim.errors import InputError
 
 PRESET_DIMS = {  # preset -> (audio feature dim, expression dim, pose dim)
     "robot": (81, 52, 3),  # 80 log-mel + log energy; 52 ARKit blendshapes; head pitch/yaw/roll (rad)
@@ -42,6 +43,22 @@ ARKIT_EXPRESSION_DIM = 52
 # The paper code's choices where the paper is silent: what a checkpoint written before these fields meant.
 PAPER_CODE_CHOICES = {"speaker_context_windows": 0, "decoder_queries": "learned", "rest_pull": 0.0,
                       "event_sampler": False, "reaction_events": False, "causal": False}
+
+
+class ConfigError(InputError, ValueError):
+    """A config that is not an object of known fields: an InputError (one line, exit 2) and a ValueError,
+    so that callers that name the file it came from catch it with a config's other errors."""
+
+
+def checked_fields(cls, data, what: str) -> dict:
+    """`data` as keyword arguments of the dataclass `cls`; ConfigError if it is not a mapping of its fields."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{what}: expected an object of fields, got {type(data).__name__}")
+    known = [f.name for f in fields(cls)]
+    unknown = sorted(str(k) for k in set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{what}: unknown fields {', '.join(unknown)} (known: {', '.join(known)})")
+    return dict(data)
 
 
 @dataclass(frozen=True)
@@ -139,13 +156,7 @@ class RealmConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RealmConfig":
-        if not isinstance(d, dict):
-            raise ValueError(f"expected an object of REALM config fields, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown REALM config fields: {', '.join(unknown)}")
-        d = dict(d)
+        d = checked_fields(cls, d, "REALM config")
         if "alibi_slopes" in d:
             slopes = d["alibi_slopes"]
             if not isinstance(slopes, (list, tuple)) or not all(

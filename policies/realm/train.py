@@ -46,6 +46,7 @@ from policies.realm.model import (
     RealmConfig,
     RealmGenerator,
     check_fits_in_memory,
+    checked_fields,
 )
 from realm_sim.atomic import atomic_path, make_parent
 from realm_sim.audio import FEATURE_DIM, N_MELS
@@ -89,13 +90,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        if not isinstance(d, dict):
-            raise InputError(f"training config: expected an object of fields, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise InputError(f"training config: unknown fields {', '.join(unknown)}")
-        return cls(**d)
+        return cls(**checked_fields(cls, d, "training config"))
 
     def __post_init__(self):
         if self.reconstruction not in ("l1", "mse"):
