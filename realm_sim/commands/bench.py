@@ -1,4 +1,4 @@
-"""Benchmark the whole pipeline in one run, with the machine it ran on; the table is printed, and written where asked.
+"""Benchmark the whole pipeline in one run and print it with the machine; --out, --json and --docs write it.
 
 Usage:
     realm-sim bench                                   # 30 s of the bundled speech; prints the table
@@ -49,7 +49,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", type=Path, default=None, help="also write the table and its machine as markdown")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out or --json file")
-    parser.add_argument("--docs", type=Path, default=None,
+    parser.add_argument("--docs", type=Path, default=None, metavar="PAGE",
                         help="an existing benchmarks page whose block for this machine kind (CPU only / GPU) is "
                              "rewritten, the rest kept (e.g. docs/BENCHMARKS.md of a checkout)")
 
