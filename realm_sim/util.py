@@ -9,14 +9,17 @@ from pathlib import Path
 from realm_sim.errors import InputError
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """'WxH' -> (W, H) in pixels; both even (H.264 yuv420p) and at least 16."""
+def parse_size(text: str, even: bool = True) -> tuple[int, int]:
+    """'WxH' -> (W, H) in pixels, each at least 16 (the renderer's smallest frame); with `even` (a video:
+    H.264 yuv420p) both even, which a still image does not need."""
     try:
         w, h = (int(v) for v in str(text).lower().split("x"))
     except ValueError:
-        raise InputError(f"--size: '{text}' is not WxH (e.g. 320x320)") from None
-    if w < 16 or h < 16 or w % 2 or h % 2:
-        raise InputError(f"--size: {w}x{h}: width and height must be even and at least 16")
+        raise InputError(f"--size {text}: expected WxH (e.g. 640x480)") from None
+    if w < 16 or h < 16:
+        raise InputError(f"--size {w}x{h}: must be within 16x16 .. the renderer's off-screen buffer")
+    if even and (w % 2 or h % 2):
+        raise InputError(f"--size {w}x{h}: width and height must be even (H.264 video)")
     return w, h
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -174,3 +175,47 @@ def test_bundled_speech_is_long_enough():
     samples, rate = load_wav(EXAMPLE_SPEECH)
     assert len(samples) / rate >= 20.0
     assert (constants.ASSETS_DIR / "make_example_speech.py").is_file()
+
+
+def test_ground_clip_excess_agrees_with_the_clamp_mask():
+    """The clamped amounts the summary warns by, and grounding's own clamp mask, mark the same frames."""
+    from realm_sim.apps.demo import ground_clip
+    from realm_sim.motion import FaceMotion
+
+    rng = np.random.default_rng(0)
+    frames = 120
+    blend = np.clip(np.cumsum(rng.normal(0, 0.08, (frames, 52)), axis=0), 0, 1)  # wanders into both bounds
+    head = np.cumsum(rng.normal(0, 0.05, (frames, 3)), axis=0)
+    motion = FaceMotion(expression=blend, pose=head, fps=30.0)
+    spec = load_spec()
+    grounded, excess = ground_clip(motion, spec)
+    span = spec.vector("q_max") - spec.vector("q_min")
+    assert excess.shape == grounded.saturated.shape and grounded.saturated.any()
+    np.testing.assert_array_equal(excess > 1e-9 * span, grounded.saturated)
+
+
+def test_summary_names_saturated_and_rate_limited_channels_and_warns():
+    from realm_sim.apps.demo import DemoResult, Stages, format_summary
+    from realm_sim.twin import runlog
+    from realm_sim.twin.sim import SimResult
+
+    spec = load_spec()
+    ticks, frames = 900, 90
+    command = np.tile(spec.vector("q0"), (ticks, 1))
+    result = SimResult(time_s=np.arange(ticks) / 300.0, command=command, achieved=command.copy(),
+                       force=np.zeros_like(command), servo_hz=300.0)
+    target = command.copy()
+    target[:90, spec.index("jaw_pitch")] -= 0.2  # the limiter holds the jaw back for 10% of the ticks
+    saturated, excess = np.zeros((frames, len(spec)), bool), np.zeros((frames, len(spec)))
+    saturated[:39, spec.index("head_yaw")], excess[:39, spec.index("head_yaw")] = True, 0.3  # 43% far out
+    saturated[:88, spec.index("nose_wrinkle")], excess[:88, spec.index("nose_wrinkle")] = True, 1e-4  # a hair
+    summary = runlog.summarize(result, spec, target=target, saturated=saturated, fps=30.0,
+                               force_limit=np.tile([-2.0, 2.0], (len(spec), 1)), excess=excess)
+    demo = DemoResult(out=Path("runs/x"), frames=frames, duration_s=3.0, summary=summary, stages=Stages(), files={},
+                      listening={"nods": {"nods": 1, "pauses": 2}, "blinks_per_minute": 12.0})
+    text = format_summary(demo)
+    assert "violations: 0 range, 0 rate" in text
+    assert "share of frames: nose_wrinkle 97.8% [0%], head_yaw 43.3% [43.3%]" in text
+    assert "share of ticks: jaw_pitch 10.0%" in text
+    warnings = [line for line in text.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "head_yaw saturated for 43.3% of the run" in warnings[0]

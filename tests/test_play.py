@@ -180,3 +180,76 @@ def test_live_link_csv_at_60_fps(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["fps"] == 60.0 and summary["frames"] == 90 and summary["ticks"] == 450
     assert summary["channels"]["jaw_pitch"]["lag_ms"] is not None
+
+
+def _yaw_and_sneer_npz(path, yaw_rad, sneer, fps=30.0):
+    """Face motion with head yaw (rad, ARKit sign) and both nose sneers per frame, the rest neutral."""
+    frames = len(yaw_rad)
+    blend, head = np.zeros((frames, 52)), np.zeros((frames, 3))
+    head[:, 1] = yaw_rad
+    for name in ("noseSneerLeft", "noseSneerRight"):
+        blend[:, constants.ARKIT_BLENDSHAPES.index(name)] = sneer
+    np.savez(path, blendshapes=blend, head=head, fps=np.float64(fps), names=np.array(constants.ARKIT_BLENDSHAPES))
+    return path
+
+
+def _ramp(x):
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
+
+
+def test_head_yaw_past_its_range_for_40_percent_of_the_run_warns(tmp_path, capsys):
+    t = np.arange(150) / 30.0  # 5 s: neutral for the first 1.5 s (the calibration's reference second)
+    yaw = -0.8 * (_ramp((t - 1.5) / 0.2) - _ramp((t - 3.5) / 0.2))  # head_yaw = -headYaw: +0.8 rad, q_max 0.5
+    source = _yaw_and_sneer_npz(tmp_path / "turn.npz", yaw, np.zeros_like(t))
+    assert main(["play", str(source), "--out", str(tmp_path / "run")]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["limit_violations"] == 0  # the clamp kept every command in range ...
+    assert summary["saturation"]["warnings"] == ["head_yaw"]  # ... and the summary says it had to
+    assert summary["saturation"]["clamped_fraction"]["head_yaw"] == pytest.approx(0.4, abs=0.03)
+    assert summary["channels"]["head_yaw"]["saturated_fraction"] == pytest.approx(0.4, abs=0.03)
+    printed = capsys.readouterr().out
+    assert "share of frames: head_yaw 39." in printed
+    assert "share of ticks: head_yaw " in printed  # the limiter held the command back on the ramps
+    warning = [line for line in printed.splitlines() if "warning:" in line]
+    assert len(warning) == 1 and "head_yaw saturated for 39." in warning[0] and "of the run" in warning[0]
+
+
+def test_a_target_touching_its_limit_by_a_hair_does_not_warn(tmp_path, capsys):
+    t = np.arange(150) / 30.0
+    sneer = np.where(t < 1.5, 0.02, 0.02 - 1e-4)  # nose_wrinkle (q0 = q_min = 0) just below its reference
+    source = _yaw_and_sneer_npz(tmp_path / "hair.npz", np.zeros_like(t), sneer)
+    assert main(["play", str(source), "--out", str(tmp_path / "run")]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["channels"]["nose_wrinkle"]["saturated_fraction"] > 0.5  # the clamp's exact mask
+    assert summary["saturation"]["clamped_fraction"]["nose_wrinkle"] == 0
+    assert summary["saturation"]["warnings"] == []
+    printed = capsys.readouterr().out
+    assert "nose_wrinkle 70.7% [0%]" in printed and "warning" not in printed
+
+
+def test_video_carries_the_audio_and_the_strip(tmp_path, capsys):
+    from realm_sim.apps.demo import read_video, video_streams
+    from realm_sim.audio import save_wav
+
+    source = _motion_npz(tmp_path / "motion.npz")
+    speech = tmp_path / "speech.wav"
+    save_wav(speech, 0.3 * np.sin(2 * np.pi * 220 * np.arange(32000) / 16000).astype(np.float32), 16000)
+    out = tmp_path / "run"
+    assert main(["play", str(source), "--out", str(out), "--video", "--audio", str(speech), "--size", "96x72"]) == 0
+    assert _leftovers(out) == ["commands.npz", "motion.npz", "summary.json", "tracking.csv", "video.mp4"]
+    _, video = read_video(out / "video.mp4")
+    assert video.shape == (60, 72 + 36, 96, 3)  # the face and the strip under it
+    assert np.abs(video[0, 72:].astype(int) - video[-1, 72:].astype(int)).max() > 100  # the cursor moves
+    assert len([s for s in video_streams(out / "video.mp4") if "Audio:" in s]) == 1
+    err = capsys.readouterr().err
+    assert "ground" in err and "simulate" in err and "encode" in err  # a progress bar per stage
+    bare = tmp_path / "bare"
+    assert main(["play", str(source), "--out", str(bare), "--video", "--no-strip", "--size", "96x72"]) == 0
+    _, video = read_video(bare / "video.mp4")
+    assert video.shape == (60, 72, 96, 3)
+    assert not [s for s in video_streams(bare / "video.mp4") if "Audio:" in s]
+    capsys.readouterr()
+    assert main(["play", str(source), "--out", str(tmp_path / "no"), "--audio", str(speech)]) == 2
+    assert "--audio" in capsys.readouterr().err and not (tmp_path / "no").exists()
+    assert main(["play", str(source), "--out", str(tmp_path / "no"), "--video", "--size", "97x72"]) == 2
+    assert "even" in capsys.readouterr().err

@@ -230,3 +230,43 @@ def test_overwrite_never_replaces_a_folder_that_holds_an_input(tmp_path):
     with output_folder(run, overwrite=True, inputs=(tmp_path / "elsewhere.npz",)) as folder:
         (folder / "summary.json").write_text("{}")
     assert sorted(p.name for p in run.iterdir()) == ["summary.json"]
+
+
+def _summary_with_clamps(excess):
+    """A summary of a still run whose head_yaw target the clamp changed in frames 0-39 of 100 (excess:
+    how far beyond the range, or None)."""
+    result = _fake_result(1000)
+    saturated = np.zeros((100, C), dtype=bool)
+    saturated[:40, SPEC.index("head_yaw")] = True
+    return runlog.summarize(result, SPEC, target=result.command, saturated=saturated, fps=30.0,
+                            force_limit=np.tile([-2.0, 2.0], (C, 1)), excess=excess)
+
+
+def test_saturation_warns_only_of_clamps_beyond_the_margin():
+    j, span = SPEC.index("head_yaw"), SPEC["head_yaw"].span
+    excess = np.zeros((100, C))
+    excess[:40, j] = 2 * runlog.CLAMP_MARGIN * span  # 40% of the frames clamped by 2% of the span
+    summary = _summary_with_clamps(excess)
+    sat = summary["saturation"]
+    assert sat["warnings"] == ["head_yaw"] and sat["clamped_fraction"]["head_yaw"] == pytest.approx(0.4)
+    assert (sat["margin_fraction_of_span"], sat["warn_fraction"]) == (runlog.CLAMP_MARGIN, runlog.SATURATION_WARN)
+    lines = runlog.format_limits(summary)
+    assert "head_yaw 40.0% [40.0%]" in lines[0]
+    assert lines[-1].startswith("warning: head_yaw saturated for 40.0% of the run")
+
+    excess[:40, j] = 0.5 * runlog.CLAMP_MARGIN * span  # the same frames, clamped by a hair
+    hair = _summary_with_clamps(excess)
+    assert hair["saturation"]["warnings"] == [] and hair["saturation"]["clamped_fraction"]["head_yaw"] == 0
+    assert hair["channels"]["head_yaw"]["saturated_fraction"] == pytest.approx(0.4)  # the mask itself is kept
+    assert not any(line.startswith("warning") for line in runlog.format_limits(hair))
+    assert "head_yaw 40.0% [0%]" in runlog.format_limits(hair)[0]
+
+    excess[:4, j], excess[4:40, j] = span, 0.0  # 4% of the frames far out: under the 5% that warns
+    assert _summary_with_clamps(excess)["saturation"]["warnings"] == []
+
+
+def test_saturation_without_the_amounts_counts_every_clamped_frame():
+    sat = _summary_with_clamps(None)["saturation"]
+    assert sat["margin_fraction_of_span"] is None and sat["warnings"] == ["head_yaw"]
+    with pytest.raises(ValueError, match="excess has shape"):
+        _summary_with_clamps(np.zeros((99, C)))

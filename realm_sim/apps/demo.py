@@ -2,9 +2,11 @@
 
 `run_demo` is what `realm-sim demo` runs: every input is checked before the long stages start, each
 stage shows a progress bar and is timed, and the run folder (docs/design.md, "Run folder") is written
-through `output_folder`, so an interrupted run leaves nothing under the final name. `render_panels`
-drives several face motions through one twin and writes them side by side as one labelled video
-(`realm-sim render`, the study kit).
+through `output_folder`, so an interrupted run leaves nothing under the final name. `ground_clip`,
+`RunRender` (the video: the face over the strip, with the audio track) and `simulate_run` (simulate,
+encode, write the run folder) are shared with `realm-sim play`. `render_panels` drives several face
+motions through one twin and writes them side by side as one labelled video (`realm-sim render`, the
+study kit).
 """
 
 from __future__ import annotations
@@ -66,6 +68,10 @@ class Stages:
     def total_s(self) -> float:
         return float(sum(self.seconds.values()))
 
+    def format(self) -> str:
+        """'load 0.3 s, ground 1.2 s, ...; total 1.5 s'."""
+        return ", ".join(f"{k} {v:.1f} s" for k, v in self.seconds.items()) + f"; total {self.total_s:.1f} s"
+
 
 def load_policy_for_robot(checkpoint: str | os.PathLike | None):
     """The policy of `checkpoint` (default: REALM's robot checkpoint in assets/), checked to output the
@@ -116,6 +122,119 @@ def key_traces(spec, command: np.ndarray, rate_hz: float):
     return traces
 
 
+def strip_height(face_height: int) -> int:
+    """The strip's height (px) under a face `face_height` tall: half of it, even, at least 16."""
+    return 2 * max(8, round(face_height / 4))
+
+
+class RunRender:
+    """A run's frames, rendered by `renderer` as its twin plays (`frame` is simulate's on_frame): with
+    `video`, video.mp4 of the face over the strip (with `strip`: the `audio` (samples, rate) waveform, the
+    `gate`, the key channels of `command`, ticks x C at `rate_hz`) and the audio track, its middle frame kept
+    for still.png (with `still`); with `rerun`, recording.rrd. `finish` encodes the video; leaving the
+    block before that discards it."""
+
+    def __init__(self, folder: Path, renderer, *, fps: float, frames: int, command: np.ndarray, rate_hz: float,
+                 video: bool = True, rerun: bool = False, strip: bool = True,
+                 audio: tuple[np.ndarray, int] | None = None, gate: np.ndarray | None = None, still: bool = False):
+        from realm_sim.twin.recording import RunRecording
+        from realm_sim.twin.render import VideoWriter
+        from realm_sim.twin.strip import Strip
+
+        self.folder, self.renderer, self.twin = Path(folder), renderer, renderer.twin
+        self.fps, self.frames = fps, frames
+        self.still, self.writer, self.track, self.middle, self.strip = still, None, None, None, None
+        if video and strip:
+            samples, sample_rate_hz = audio if audio is not None else (None, None)
+            self.strip = Strip(renderer.width, strip_height(renderer.height), frames / fps, audio=samples,
+                               sample_rate_hz=sample_rate_hz, gate=gate, fps=fps,
+                               traces=key_traces(self.twin.spec, command, rate_hz))
+        self.key_index = [self.twin.spec.index(t.label) for t in self.strip.traces] if self.strip else []
+        self.recording = RunRecording(self.folder / RECORDING_FILE) if rerun else None
+        try:
+            if video:
+                if audio is not None:
+                    self.track = write_audio_track(self.folder / ".audio_track.wav", *audio, frames, fps)
+                height = renderer.height + (self.strip.height if self.strip is not None else 0)
+                self.writer = VideoWriter(self.folder / VIDEO_FILE, fps, renderer.width, height, audio=self.track)
+        except BaseException:
+            self.__exit__()
+            raise
+
+    def frame(self, k: int) -> None:
+        """Render frame k (the twin at k / fps) into the outputs."""
+        t_s = k / self.fps
+        image = self.renderer.render()
+        if self.writer is not None:
+            frame = image
+            if self.strip is not None:
+                self.strip.add_achieved(t_s, self.twin.achieved()[self.key_index])
+                frame = np.concatenate([image, self.strip.frame(t_s)], axis=0)
+            self.writer.write(frame)
+            if k == self.frames // 2:
+                self.middle = frame
+        if self.recording is not None:
+            self.recording.log_frame(t_s, image, self.renderer.camera)
+
+    def finish(self) -> None:
+        """Encode the video and write still.png (with `still`)."""
+        from realm_sim.twin.render import write_png
+
+        self.writer.close()
+        if self.track is not None:
+            self.track.unlink()
+        if self.still:
+            write_png(self.folder / STILL_FILE, self.middle)
+
+    def __enter__(self) -> RunRender:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.writer is not None:
+            self.writer.close(ok=False)  # discards a partial video; a no-op once finished
+        if self.recording is not None:
+            self.recording.close()
+
+
+def ground_clip(motion: FaceMotion, spec, rules=None):
+    """(grounding's output for `motion`, excess): excess is frames x C, how far (channel units) each
+    frame's calibrated target lay beyond [q_min, q_max] before the clamp, 0 inside (the summary's
+    saturation warning weighs it)."""
+    from realm_sim.grounding import calibration, ground, retarget, smoothing
+
+    rules = rules if rules is not None else retarget.load_rules(channels=spec.names)
+    grounded = ground(motion, spec, rules)
+    # The stages of `ground` before its clamp, repeated: Grounded carries only the clamp's mask.
+    q_smooth, _, _ = smoothing.smooth(retarget.retarget(motion, rules, spec), motion.fps)
+    u = calibration.calibrate(q_smooth, calibration.reference(q_smooth, fps=motion.fps), spec.vector("q0"))
+    excess = np.maximum(spec.vector("q_min") - u, 0.0) + np.maximum(u - spec.vector("q_max"), 0.0)
+    return grounded, excess
+
+
+def simulate_run(stages: Stages, folder: Path, twin, command: np.ndarray, fps: float, *, target=None,
+                 saturated=None, excess=None, motion: FaceMotion | None = None, source: str | None = None,
+                 render: RunRender | None = None, progress: bool = False):
+    """Drive `twin` with `command` (ticks x C), rendering through `render`, then encode the video and write
+    the run folder (`runlog.write_run`; target, saturated, excess as it takes them). (result, summary)."""
+    from realm_sim.twin.runlog import write_run
+    from realm_sim.twin.sim import simulate
+
+    spec = twin.spec
+    with stages.time("simulate + render" if render is not None else "simulate", bar=False):
+        result = simulate(twin, command, on_frame=render.frame if render is not None else None,
+                          ticks_per_frame=round(spec.timing.servo_hz / fps), progress=progress)
+    if render is not None and render.writer is not None:
+        with stages.time("encode"):
+            render.finish()
+    with stages.time("write run folder"):
+        summary = write_run(folder, result, spec, fps=fps, force_limit=twin.force_limit(), target=target,
+                            saturated=saturated, motion=motion, source=source, excess=excess)
+        if render is not None and render.recording is not None:
+            render.recording.log_channels(result.time_s, spec.names, command if target is None else target,
+                                          result.command, result.achieved)
+    return result, summary
+
+
 @dataclass
 class DemoResult:
     out: Path
@@ -137,29 +256,14 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     from threadpoolctl import threadpool_limits
 
     from realm_sim.audio import audio_features, load_audio
-    from realm_sim.grounding import ground
     from realm_sim.grounding.retarget import load_rules
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
-    from realm_sim.twin.render import (
-        FaceRenderer,
-        VideoWriter,
-        check_view,
-        write_png,
-    )
-    from realm_sim.twin.runlog import (
-        COMMANDS_FILE,
-        MOTION_FILE,
-        SUMMARY_FILE,
-        TRACKING_FILE,
-        write_run,
-    )
-    from realm_sim.twin.sim import simulate
+    from realm_sim.twin.render import FaceRenderer, check_view
 
     stages = Stages(progress=progress)
     out = Path(out)
     scene = face_scene(face)
-    strip_height = 2 * max(8, round(size[1] / 4)) if strip else 0
     audio_path = Path(audio) if audio is not None else EXAMPLE_SPEECH
     # Every input first: a bad file fails here, in a second, not after minutes of work.
     with stages.time("load", bar=False):  # no bar: an input error stays one line
@@ -179,72 +283,43 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     with output_folder(out, overwrite=overwrite, inputs=inputs) as tmp, ExitStack() as resources:
         # One BLAS thread: the small FFTs and matrix products here lose time to thread hand-offs.
         resources.enter_context(threadpool_limits(1))
-        renderer = resources.enter_context(FaceRenderer(twin, camera, *size)) if video else None
+        renderer = resources.enter_context(FaceRenderer(twin, camera, *size)) if video or rerun else None
         with stages.time("features"):
             features = audio_features(samples, sample_rate, fps)
         with stages.time("generate", bar=False):
             motion = _generate(policy, features, fps, seed, progress)
         with stages.time("ground"):
-            grounded = ground(motion, spec, rules)
-        files, writer, panel, recording = {}, None, None, None
-        if video:
-            if strip:
-                from realm_sim.twin.strip import Strip
-
-                panel = Strip(size[0], strip_height, motion.frames / fps, audio=samples, sample_rate_hz=sample_rate,
-                              gate=motion.gate, fps=fps, traces=key_traces(spec, grounded.command, grounded.rate_hz))
-            track = write_audio_track(tmp / ".audio_track.wav", samples, sample_rate, motion.frames, fps)
-            writer = VideoWriter(tmp / VIDEO_FILE, fps, size[0], size[1] + strip_height, audio=track)
-            resources.callback(writer.close, ok=False)  # discards a partial video; a no-op once closed
-        if rerun:
-            from realm_sim.twin.recording import RunRecording
-
-            recording = resources.enter_context(RunRecording(tmp / RECORDING_FILE))
-        key_index = [spec.index(t.label) for t in panel.traces] if panel is not None else []
-
-        still = {}
-
-        def on_frame(k: int) -> None:
-            t_s = k / fps
-            image = renderer.render()
-            frame = image
-            if panel is not None:
-                panel.add_achieved(t_s, twin.achieved()[key_index])
-                frame = np.concatenate([image, panel.frame(t_s)], axis=0)
-            writer.write(frame)
-            if k == motion.frames // 2:
-                still["frame"] = frame
-            if recording is not None:
-                recording.log_frame(t_s, image, camera)
-
-        with stages.time("simulate + render" if video else "simulate", bar=False):
-            result = simulate(twin, grounded.command, on_frame=on_frame if video else None,
-                              ticks_per_frame=grounded.ticks_per_frame, progress=progress)
-        if writer is not None:
-            with stages.time("encode"):
-                writer.close()
-            track.unlink()
-            write_png(tmp / STILL_FILE, still["frame"])
-            files["video"], files["still"] = out / VIDEO_FILE, out / STILL_FILE
-        with stages.time("write run folder"):
-            summary = write_run(tmp, result, spec, fps=fps, force_limit=twin.force_limit(),
-                                target=grounded.target, saturated=grounded.saturated, motion=motion,
-                                source=str(audio_path))
-            if recording is not None:
-                recording.log_channels(result.time_s, spec.names, grounded.target, result.command, result.achieved)
-                files["recording"] = out / RECORDING_FILE
-            timings = {"audio": str(audio_path), "seed": seed, "checkpoint": str(getattr(policy, "source", checkpoint)),
-                       "stages_s": stages.seconds, "stages_cpu_s": stages.cpu_seconds}
-            with atomic_path(tmp / TIMINGS_FILE) as t:
-                t.write_text(json.dumps(timings, indent=2) + "\n")
-    for name, file in (("motion", MOTION_FILE), ("commands", COMMANDS_FILE), ("tracking", TRACKING_FILE),
-                       ("summary", SUMMARY_FILE), ("timings", TIMINGS_FILE)):
-        files[name] = out / file
+            grounded, excess = ground_clip(motion, spec, rules)
+        render = None
+        if renderer is not None:
+            render = resources.enter_context(RunRender(
+                tmp, renderer, fps=fps, frames=motion.frames, command=grounded.command, rate_hz=grounded.rate_hz,
+                video=video, rerun=rerun, strip=strip, audio=(samples, sample_rate), gate=motion.gate, still=True))
+        _, summary = simulate_run(stages, tmp, twin, grounded.command, fps, target=grounded.target,
+                                  saturated=grounded.saturated, excess=excess, motion=motion,
+                                  source=str(audio_path), render=render, progress=progress)
+        timings = {"audio": str(audio_path), "seed": seed, "checkpoint": str(getattr(policy, "source", checkpoint)),
+                   "stages_s": stages.seconds, "stages_cpu_s": stages.cpu_seconds}
+        with atomic_path(tmp / TIMINGS_FILE) as t:
+            t.write_text(json.dumps(timings, indent=2) + "\n")
     from realm_sim.evaluation import blinks_per_minute, nods_after_pauses
     listening = {"nods": nods_after_pauses(motion, samples, sample_rate),
                  "blinks_per_minute": blinks_per_minute(motion)}
     return DemoResult(out=out, frames=motion.frames, duration_s=motion.frames / fps, summary=summary,
-                      stages=stages, files=files, listening=listening)
+                      stages=stages, files=_demo_files(out, video, rerun), listening=listening)
+
+
+def _demo_files(out: Path, video: bool, rerun: bool) -> dict[str, Path]:
+    """Name -> path of each file of a demo's run folder."""
+    from realm_sim.twin.runlog import COMMANDS_FILE, MOTION_FILE, SUMMARY_FILE, TRACKING_FILE
+
+    files = {"video": out / VIDEO_FILE, "still": out / STILL_FILE} if video else {}
+    if rerun:
+        files["recording"] = out / RECORDING_FILE
+    for name, file in (("motion", MOTION_FILE), ("commands", COMMANDS_FILE), ("tracking", TRACKING_FILE),
+                       ("summary", SUMMARY_FILE), ("timings", TIMINGS_FILE)):
+        files[name] = out / file
+    return files
 
 
 def _generate(policy, features: np.ndarray, fps: float, seed: int, progress: bool) -> FaceMotion:
@@ -259,10 +334,12 @@ def _generate(policy, features: np.ndarray, fps: float, seed: int, progress: boo
 
 
 def format_summary(result: DemoResult) -> str:
-    """The closing summary: outputs, frames, tracking error, violations, wall time per stage."""
+    """The closing summary: outputs, frames, tracking error, violations, saturation and rate limiting
+    (`runlog.format_limits`), what the listener did, wall time per stage."""
+    from realm_sim.twin.runlog import format_limits
+
     s = result.summary
-    channels = s["channels"]
-    rmse = {name: c["rmse"] for name, c in channels.items()}
+    rmse = {name: c["rmse"] for name, c in s["channels"].items()}
     worst = max(rmse, key=rmse.get)
     lines = [f"demo: {result.frames} frames ({result.duration_s:.1f} s at {s['fps']:g} fps, "
              f"{s['ticks']} servo ticks at {s['servo_hz']:g} Hz) in {result.out}"]
@@ -272,15 +349,11 @@ def format_summary(result: DemoResult) -> str:
                  f"{rmse[worst]:.4f}; overshoots {s['overshoots']}")
     lines.append(f"violations: {s['limit_violations']} range, {s['rate_violations']} rate "
                  "(counted from commands.npz read back)")
-    saturated = {name: c["saturated_fraction"] for name, c in channels.items()}
-    most = max(saturated, key=saturated.get)
+    lines.extend(format_limits(s))
     nods = result.listening["nods"]
     lines.append(f"listening: {nods['nods']} nods after {nods['pauses']} pauses, "
-                 f"{result.listening['blinks_per_minute']:.1f} blinks per minute; saturated "
-                 f"{100 * np.mean(list(saturated.values())):.1f}% of frames (mean over channels), "
-                 f"most {most} {100 * saturated[most]:.1f}%")
-    lines.append("wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.seconds.items())
-                 + f"; total {result.stages.total_s:.1f} s")
+                 f"{result.listening['blinks_per_minute']:.1f} blinks per minute")
+    lines.append(f"wall time: {result.stages.format()}")
     return "\n".join(lines)
 
 

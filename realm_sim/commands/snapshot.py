@@ -13,6 +13,7 @@ from pathlib import Path
 
 from realm_sim import constants
 from realm_sim.errors import InputError
+from realm_sim.util import parse_size
 
 SETTLE_S = 1.0  # simulated time for the position servos to bring the face to the pose
 
@@ -21,20 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="values", action="append", default=[], metavar="CHANNEL=VALUE",
                         help="channel value in channel units (repeatable)")
     parser.add_argument("--camera", default="front", help="scene camera: front, three_quarter, side")
-    parser.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
+    parser.add_argument("--size", default="640x480", help="image size WxH, at least 16x16 (default 640x480)")
     parser.add_argument("--spec", default=str(constants.CHANNEL_SPEC), help="channel spec file")
     parser.add_argument("--face", default="skin", help="face variant: skin (default) or primitive")
     parser.add_argument("--out", required=True, help="output PNG file")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'640x480' -> (640, 480)."""
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--size {text!r}: expected WxH, e.g. 640x480") from None
-    return width, height
 
 
 def parse_values(items: list[str], spec) -> dict[str, float]:
@@ -75,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--out {out}: must end in .png")
     if out.exists() and not args.overwrite:
         raise InputError(f"--out {out}: file exists (pass --overwrite to replace it)")
-    width, height = parse_size(args.size)
+    width, height = parse_size(args.size, even=False)  # a PNG may have odd sides
     spec = load_spec(args.spec)
     values = parse_values(args.values, spec)
     twin = Twin(spec, face_scene(args.face))

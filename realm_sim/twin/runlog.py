@@ -32,6 +32,11 @@ OVERSHOOT_FRACTION = 0.01  # achieved beyond [q_min, q_max] by more than this co
 RATE_LIMITED_FRACTION = 0.01  # |command - target| beyond this counts as a rate-limited tick
 MOVING_FRACTION = 0.01  # a command whose peak-to-peak is below this does not move: lag_ms is null
 MAX_LAG_S = 0.25  # lag search window, both signs
+# The closing summary's saturation warning: a frame counts as clamped for it when its target lay beyond
+# [q_min, q_max] by more than CLAMP_MARGIN of the span (a target touching a bound by a hair does not), and a
+# channel clamped so in more than SATURATION_WARN of the frames is warned of.
+CLAMP_MARGIN = 0.01
+SATURATION_WARN = 0.05
 
 COMMANDS_FILE = "commands.npz"
 TRACKING_FILE = "tracking.csv"
@@ -217,10 +222,30 @@ def _force_ratio(force: np.ndarray, force_limit: np.ndarray) -> list[float | Non
     return ratios
 
 
+def saturation(saturated: np.ndarray, spec: ChannelSpec, excess: np.ndarray | None = None) -> dict:
+    """The summary's `saturation`: per channel the share of frames clamped by more than CLAMP_MARGIN of the
+    span (`excess`, frames x C: how far each target lay beyond the range, channel units), and the channels
+    clamped so in more than SATURATION_WARN of the frames. Without `excess`, every frame the clamp changed
+    counts (margin null)."""
+    saturated = np.asarray(saturated, dtype=bool)
+    clamped = saturated
+    if excess is not None:
+        excess = np.asarray(excess, dtype=np.float64)
+        if excess.shape != saturated.shape:
+            raise ValueError(f"excess has shape {excess.shape}, saturated {saturated.shape}")
+        clamped = saturated & (excess > CLAMP_MARGIN * (spec.vector("q_max") - spec.vector("q_min")))
+    fraction = clamped.mean(axis=0) if len(clamped) else np.zeros(len(spec))
+    clamped_fraction = {name: float(f) for name, f in zip(spec.names, fraction)}
+    return {"margin_fraction_of_span": None if excess is None else CLAMP_MARGIN, "warn_fraction": SATURATION_WARN,
+            "clamped_fraction": clamped_fraction,
+            "warnings": [name for name, f in clamped_fraction.items() if f > SATURATION_WARN]}
+
+
 def summarize(result: SimResult, spec: ChannelSpec, *, target: np.ndarray, saturated: np.ndarray,
-              fps: float, force_limit: np.ndarray, commands: np.ndarray | None = None) -> dict:
-    """The summary.json content: violations of `commands` (default: result.command) and per-channel
-    tracking metrics of `result` against its command."""
+              fps: float, force_limit: np.ndarray, commands: np.ndarray | None = None,
+              excess: np.ndarray | None = None) -> dict:
+    """The summary.json content: violations of `commands` (default: result.command), per-channel
+    tracking metrics of `result` against its command, and the `saturation` of `saturated` and `excess`."""
     commands = result.command if commands is None else commands
     rate = result.servo_hz
     lo, hi = spec.vector("q_min"), spec.vector("q_max")
@@ -258,8 +283,35 @@ def summarize(result: SimResult, spec: ChannelSpec, *, target: np.ndarray, satur
         "rate_violations": violations.rate,
         "violations": violations.as_dict(),
         "overshoots": int(beyond.sum()),
+        "saturation": saturation(saturated, spec, excess),
         "channels": channels,
     }
+
+
+def _percent(fraction: float) -> str:
+    return "0%" if fraction == 0 else "<0.1%" if fraction < 5e-4 else f"{100 * fraction:.1f}%"
+
+
+def format_limits(summary: dict) -> list[str]:
+    """Closing-summary lines: the channels the clamp saturated and the limiter held back, each with its
+    share of the run, and a warning line per channel of `saturation.warnings`."""
+    channels, sat = summary["channels"], summary["saturation"]
+    margin, clamped = sat["margin_fraction_of_span"], sat["clamped_fraction"]
+    by_margin = f"by more than {margin:.0%} of the span" if margin is not None else None
+
+    def shares(key: str, bracket: bool = False) -> str:
+        ranked = sorted(((c[key], n) for n, c in channels.items() if c[key] > 0), reverse=True)
+        return ", ".join(f"{n} {_percent(f)}" + (f" [{_percent(clamped[n])}]" if bracket else "")
+                         for f, n in ranked) or "none"
+
+    head = "saturated (target clamped at its range" + (f"; [{by_margin}]" if by_margin else "") + ")"
+    lines = [f"{head}, share of frames: {shares('saturated_fraction', bracket=by_margin is not None)}",
+             f"rate-limited (command more than {RATE_LIMITED_FRACTION:.0%} of the span from its target), "
+             f"share of ticks: {shares('rate_limited_fraction')}"]
+    for name in sat["warnings"]:
+        lines.append(f"warning: {name} saturated for {_percent(clamped[name])} of the run (target beyond its range"
+                     + (f" {by_margin}" if by_margin else "") + f"; over {sat['warn_fraction']:.0%} warns)")
+    return lines
 
 
 # --- the folder ----------------------------------------------------------------------------------
@@ -277,12 +329,14 @@ def write_tracking(path: str | os.PathLike, result: SimResult, target: np.ndarra
 def write_run(folder: str | os.PathLike, result: SimResult, spec: ChannelSpec, *, fps: float,
               force_limit: np.ndarray, target: np.ndarray | None = None,
               saturated: np.ndarray | None = None, motion: FaceMotion | None = None,
-              source: str | None = None) -> dict:
+              source: str | None = None, excess: np.ndarray | None = None) -> dict:
     """Write motion.npz (if `motion`), commands.npz, tracking.csv and summary.json into `folder`.
 
     `target` is the clamped stream before the limiter (default: the command itself, as for a
     channel-space input); `saturated` is frames x C, True where the clamp changed a frame's target
-    (default: none). Violations are counted from commands.npz as read back from disk. Returns the summary.
+    (default: none); `excess` (frames x C, channel units) how far each target lay beyond the range before
+    the clamp, for the saturation warning (`saturation`). Violations are counted from commands.npz as read
+    back from disk. Returns the summary.
     """
     folder = Path(folder)
     target = result.command if target is None else np.asarray(target, dtype=np.float64)
@@ -296,7 +350,7 @@ def write_run(folder: str | os.PathLike, result: SimResult, spec: ChannelSpec, *
     commands_read_back = load_npz(folder / COMMANDS_FILE)["commands"]
     write_tracking(folder / TRACKING_FILE, result, target, spec.names)
     summary = summarize(result, spec, target=target, saturated=saturated, fps=fps,
-                        force_limit=force_limit, commands=commands_read_back)
+                        force_limit=force_limit, commands=commands_read_back, excess=excess)
     if source is not None:
         summary = {"source": str(source), **summary}
     with atomic_path(folder / SUMMARY_FILE) as tmp:

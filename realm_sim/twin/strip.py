@@ -124,7 +124,9 @@ class Strip:
             yy = np.arange(top, bottom)[:, None]
             mask = (yy >= y_top[None]) & (yy <= y_bottom[None])
             self._canvas[top:bottom][mask] = WAVEFORM
-        put_label(self._canvas, "audio", (4, self._tops[0] + 1), scale=self._scale)
+            put_label(self._canvas, "audio", (4, self._tops[0] + 1), scale=self._scale)
+        else:
+            put_label(self._canvas, "audio: none", (4, self._tops[0] + 1), scale=self._scale)
 
     def _draw_gate(self, row, gate, fps) -> None:
         if gate is not None and len(gate):
@@ -132,7 +134,7 @@ class Strip:
             self._polyline(self.x_of(t), self._y_of(row, gate, 0.0, 1.0), GATE)
             put_label(self._canvas, "gate", (4, self._tops[1] + 1), GATE, scale=self._scale)
         else:
-            put_label(self._canvas, "gate: none (policy gives no gate)", (4, self._tops[1] + 1), scale=self._scale)
+            put_label(self._canvas, "gate: none (the motion has no gate)", (4, self._tops[1] + 1), scale=self._scale)
 
     def _draw_trace(self, k: int, trace: Trace) -> None:
         ys = self._y_of(self._rows[k], trace.commanded, trace.lo, trace.hi)
