@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from realm_sim import evaluation
+from realm_sim.atomic import atomic_path, write_json
 from realm_sim.cli import main as cli_main
 from realm_sim.errors import InputError
 from realm_sim.evaluation import metrics
@@ -312,10 +313,8 @@ def write_results(results: Path, name: str, title: str, scale: Scale, wall_s: fl
     """results/<name>.md (command, wall time and scale at the top) and results/<name>.json."""
     data = {"experiment": name, "command": sys.argv, "wall_s": wall_s, "scale": scale.describe(),
             "trained_here": [{"model": m, "train_s": t} for m, t in TRAINED], "reused": sorted(set(REUSED)), **data}
-    evaluation.write_json(data, results / f"{name}.json")
+    write_json(data, results / f"{name}.json")
     text = header(title, scale, wall_s) + body.rstrip() + "\n"
-    from realm_sim.atomic import atomic_path
-
     with atomic_path(results / f"{name}.md") as tmp:
         tmp.write_text(text)
     print(text)

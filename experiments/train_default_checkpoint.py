@@ -39,7 +39,7 @@ from policies.baselines import make_baseline  # noqa: E402
 from policies.realm import RealmPolicy  # noqa: E402
 from policies.realm.train import TrainConfig, Trainer  # noqa: E402
 from realm_sim import audio, constants, detectors, evaluation  # noqa: E402
-from realm_sim.atomic import atomic_path  # noqa: E402
+from realm_sim.atomic import atomic_path, json_safe, write_json  # noqa: E402
 from realm_sim.data import synth
 from realm_sim.data.datasets import open_dataset  # noqa: E402
 from realm_sim.evaluation import metrics
@@ -190,9 +190,8 @@ def main() -> int:
     policy = RealmPolicy.load(args.asset)
     result.update({"eval_seed": args.eval_seed, "eval_clips": args.eval_clips,
                    **figures(policy, train_data, eval_data)})
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(evaluation._json_safe(result), indent=2) + "\n")
-    print(json.dumps(evaluation._json_safe(result), indent=2))
+    write_json(result, out)
+    print(json.dumps(json_safe(result), indent=2))
     return 0
 
 

@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 
-from realm_sim import evaluation
 from realm_sim.atomic import json_safe, write_json
 
 
@@ -24,4 +23,3 @@ def test_write_json_is_atomic_and_strict(tmp_path):
     write_json({"value": np.float64("nan"), "rows": [np.int32(2)]}, path)
     assert path.read_text() == json.dumps({"value": None, "rows": [2]}, indent=2) + "\n"
     assert [p.name for p in path.parent.iterdir()] == ["report.json"]
-    assert evaluation.write_json is write_json and evaluation.json_safe is json_safe

@@ -20,7 +20,7 @@ import itertools
 from pathlib import Path
 
 from realm_sim import api, evaluation
-from realm_sim.atomic import refuse_overwriting_inputs
+from realm_sim.atomic import refuse_overwriting_inputs, write_json
 from realm_sim.data import appropriate
 from realm_sim.errors import InputError
 
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                         "speaker": args.speaker, "samples": args.samples,
                         "appropriate": args.appropriate or (str(appropriate.folder_of(args.data, args.split))
                                                             if args.samples else None)}
-    evaluation.write_json(report, out)
+    write_json(report, out)
     print(evaluation.format_report(report, label=Path(args.pred).name or "prediction"))
     print(f"wrote {out}")
     return 0

@@ -12,7 +12,6 @@ import numpy as np
 
 from realm_sim import detectors
 from realm_sim.atomic import json_safe
-from realm_sim.atomic import write_json as write_json  # re-exported: evaluation.write_json(report, path)
 from realm_sim.data import appropriate, synth
 from realm_sim.errors import InputError
 from realm_sim.evaluation import metrics, react_metrics

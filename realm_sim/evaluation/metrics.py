@@ -185,12 +185,3 @@ def motion_metrics(pred: Sequence[FaceMotion], gt: Sequence[FaceMotion],
             return [np.asarray(getattr(m, block), dtype=np.float64) for m in ms]
         out[block] = block_metrics(get(pred), get(gt), get(speaker) if speaker is not None else None)
     return out
-
-
-def json_number(x: float | int | None) -> float | int | None:
-    """A JSON-safe number: NaN and infinities become None (null)."""
-    if x is None:
-        return None
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    return float(x) if math.isfinite(x) else None
