@@ -414,7 +414,7 @@ class Trainer:
         return torch.stack([torch.cat(full), torch.cat(repeated)])
 
     def _epoch(self) -> dict:
-        c, cfg = self.config, self.cfg
+        c = self.config
         sampler = DistributedSampler(self.train_data, num_replicas=self.world, rank=self.rank, shuffle=True,
                                      seed=c.seed)
         sampler.set_epoch(self.epoch)
@@ -423,7 +423,6 @@ class Trainer:
         ddp = (lambda m: DistributedDataParallel(m)) if self.world > 1 else (lambda m: m)  # noqa: E731
         sums: dict[str, float] = {}
         n = 0
-        d_x = cfg.expression_dim
         if self.stage == 1:
             self.model.coarse.train()
             net = ddp(self.model.coarse)
@@ -440,50 +439,9 @@ class Trainer:
             audio, history, target, last, seeded = self._batch_inputs(audio, motion, train=True)
             b = audio.shape[0]
             if self.stage == 1:
-                coarse, _, _, hazards = net(audio, history)
-                pred = self.norm.motion_units(coarse.reshape(b, -1, cfg.motion_dim))
-                rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
-                finetune = self.phase == 1  # the paper's L1 at weight 1
-                fit = rec if finetune or c.reconstruction == "l1" else squared_error(pred, target)
-                if c.lambda_pose != 1.0 and not finetune and c.reconstruction == "mse":
-                    fit = fit + (c.lambda_pose - 1.0) * squared_error(pred[..., cfg.expression_dim:],
-                                                                      target[..., cfg.expression_dim:])
-                weight = 1.0 if finetune else c.lambda_reconstruction
-                loss = weight * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
-                terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
-                if hazards is not None:
-                    event = F.binary_cross_entropy_with_logits(hazards.reshape(b, -1, hazards.shape[-1]),
-                                                               onsets.to(self.device))
-                    loss = loss + c.lambda_event * event
-                    terms["train_event"] = event.item()
+                loss, terms = self._coarse_loss(net, audio, history, target, last, onsets)
             else:
-                with torch.no_grad():
-                    coarse = self.frozen_coarse[seeded.long().cpu(), index].to(self.device)
-                    speaker = self.model.coarse.encode_speaker(audio)[:, :, -cfg.window:].flatten(0, 1)
-                w = cfg.window
-                noise = torch.randn(b * c.segment_windows, w, cfg.refine_channels, device=self.device)
-                delta = net(coarse.reshape(-1, w, d_x), speaker, noise)
-                fake = (coarse.reshape(-1, w, d_x) + delta).reshape(b, -1, d_x)  # normalised units
-                x_units = fake * self.norm.motion_std[:d_x] + self.norm.motion_mean[:d_x]
-                # The discriminator sees data units over one scale for the whole block: per-channel z-scores
-                # would magnify the residual of near-constant channels (std at its 1e-3 floor) a thousandfold
-                # and hand the discriminator a trivial tell there instead of blinks, gaze and smiles.
-                mean, scale = self.norm.motion_mean[:d_x], self.norm.motion_std[:d_x].pow(2).mean().sqrt()
-                real = (target[..., :d_x] - mean) / scale
-                scores = disc(torch.cat([real, (x_units.detach() - mean) / scale]))
-                loss_d = 0.5 * (scores[:b] - 1).pow(2).mean() + 0.5 * scores[b:].pow(2).mean()
-                self.opt_d.zero_grad(set_to_none=True)
-                loss_d.backward()
-                self.opt_d.step()
-                self.sched_d.step()
-                for p in self.disc.parameters():
-                    p.requires_grad_(False)
-                adv = (self.disc((x_units - mean) / scale) - 1).pow(2).mean()
-                for p in self.disc.parameters():
-                    p.requires_grad_(True)
-                rec = (x_units - target[..., :d_x]).abs().sum(-1).mean()
-                loss = rec + c.lambda_adversarial * adv
-                terms = {"train_l1": rec.item(), "train_adversarial": adv.item(), "train_discriminator": loss_d.item()}
+                loss, terms = self._refinement_loss(net, disc, audio, target, seeded, index)
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             self.opt.step()
@@ -497,6 +455,62 @@ class Trainer:
             n += b
             bar.set_postfix(loss=f"{loss.item():.4f}")
         return {k: v / max(1, n) for k, v in sums.items()}
+
+    def _coarse_loss(self, net, audio, history, target, last, onsets) -> tuple[torch.Tensor, dict]:
+        """Stage I: the reconstruction (squared error x lambda, or the paper's L1), velocity and boundary
+        losses, and the event hazards' cross-entropy."""
+        c, cfg = self.config, self.cfg
+        b = audio.shape[0]
+        coarse, _, _, hazards = net(audio, history)
+        pred = self.norm.motion_units(coarse.reshape(b, -1, cfg.motion_dim))
+        rec, vel, bnd = coarse_losses(pred, target, last, self.norm)
+        finetune = self.phase == 1  # the paper's L1 at weight 1
+        fit = rec if finetune or c.reconstruction == "l1" else squared_error(pred, target)
+        if c.lambda_pose != 1.0 and not finetune and c.reconstruction == "mse":
+            fit = fit + (c.lambda_pose - 1.0) * squared_error(pred[..., cfg.expression_dim:],
+                                                              target[..., cfg.expression_dim:])
+        weight = 1.0 if finetune else c.lambda_reconstruction
+        loss = weight * fit + c.lambda_velocity * vel + c.lambda_boundary * bnd
+        terms = {"train_l1": rec.item(), "train_velocity": vel.item(), "train_boundary": bnd.item()}
+        if hazards is not None:
+            event = F.binary_cross_entropy_with_logits(hazards.reshape(b, -1, hazards.shape[-1]),
+                                                       onsets.to(self.device))
+            loss = loss + c.lambda_event * event
+            terms["train_event"] = event.item()
+        return loss, terms
+
+    def _refinement_loss(self, net, disc, audio, target, seeded, index) -> tuple[torch.Tensor, dict]:
+        """Stage II: one least-squares discriminator step, then the refiner's L1 + adversarial loss."""
+        c, cfg = self.config, self.cfg
+        b, d_x = audio.shape[0], cfg.expression_dim
+        with torch.no_grad():
+            coarse = self.frozen_coarse[seeded.long().cpu(), index].to(self.device)
+            speaker = self.model.coarse.encode_speaker(audio)[:, :, -cfg.window:].flatten(0, 1)
+        w = cfg.window
+        noise = torch.randn(b * c.segment_windows, w, cfg.refine_channels, device=self.device)
+        delta = net(coarse.reshape(-1, w, d_x), speaker, noise)
+        fake = (coarse.reshape(-1, w, d_x) + delta).reshape(b, -1, d_x)  # normalised units
+        x_units = fake * self.norm.motion_std[:d_x] + self.norm.motion_mean[:d_x]
+        # The discriminator sees data units over one scale for the whole block: per-channel z-scores
+        # would magnify the residual of near-constant channels (std at its 1e-3 floor) a thousandfold
+        # and hand the discriminator a trivial tell there instead of blinks, gaze and smiles.
+        mean, scale = self.norm.motion_mean[:d_x], self.norm.motion_std[:d_x].pow(2).mean().sqrt()
+        real = (target[..., :d_x] - mean) / scale
+        scores = disc(torch.cat([real, (x_units.detach() - mean) / scale]))
+        loss_d = 0.5 * (scores[:b] - 1).pow(2).mean() + 0.5 * scores[b:].pow(2).mean()
+        self.opt_d.zero_grad(set_to_none=True)
+        loss_d.backward()
+        self.opt_d.step()
+        self.sched_d.step()
+        for p in self.disc.parameters():
+            p.requires_grad_(False)
+        adv = (self.disc((x_units - mean) / scale) - 1).pow(2).mean()
+        for p in self.disc.parameters():
+            p.requires_grad_(True)
+        rec = (x_units - target[..., :d_x]).abs().sum(-1).mean()
+        loss = rec + c.lambda_adversarial * adv
+        terms = {"train_l1": rec.item(), "train_adversarial": adv.item(), "train_discriminator": loss_d.item()}
+        return loss, terms
 
     @torch.no_grad()
     def validate(self) -> dict:
