@@ -152,8 +152,8 @@ def run_twin(commands: Grounded, out: PathLike | None = None, *, motion: FaceMot
     twin = _twin(commands, spec, face)
     with (output_folder(out, overwrite=overwrite) if out is not None else nullcontext()) as folder:
         result = simulate(twin, commands.command, ticks_per_frame=commands.ticks_per_frame, progress=progress)
-        logged = {"target": commands.target, "saturated": commands.saturated, "fps": commands.fps,
-                  "force_limit": twin.force_limit()}
+        logged = {"target": commands.target, "saturated": commands.saturated, "excess": commands.excess,
+                  "fps": commands.fps, "force_limit": twin.force_limit()}
         summary = (runlog.summarize(result, spec, **logged) if folder is None
                    else runlog.write_run(folder, result, spec, motion=motion, **logged))
     return TwinRun(result=result, summary=summary, folder=None if out is None else Path(out))

@@ -177,23 +177,6 @@ def test_bundled_speech_is_long_enough():
     assert (constants.ASSETS_DIR / "make_example_speech.py").is_file()
 
 
-def test_ground_clip_excess_agrees_with_the_clamp_mask():
-    """The clamped amounts the summary warns by, and grounding's own clamp mask, mark the same frames."""
-    from realm_sim.apps.demo import ground_clip
-    from realm_sim.motion import FaceMotion
-
-    rng = np.random.default_rng(0)
-    frames = 120
-    blend = np.clip(np.cumsum(rng.normal(0, 0.08, (frames, 52)), axis=0), 0, 1)  # wanders into both bounds
-    head = np.cumsum(rng.normal(0, 0.05, (frames, 3)), axis=0)
-    motion = FaceMotion(expression=blend, pose=head, fps=30.0)
-    spec = load_spec()
-    grounded, excess = ground_clip(motion, spec)
-    span = spec.vector("q_max") - spec.vector("q_min")
-    assert excess.shape == grounded.saturated.shape and grounded.saturated.any()
-    np.testing.assert_array_equal(excess > 1e-9 * span, grounded.saturated)
-
-
 def test_summary_names_saturated_and_rate_limited_channels_and_warns():
     from realm_sim.apps.demo import DemoResult, Stages, format_summary
     from realm_sim.twin import runlog

@@ -64,6 +64,19 @@ def test_saturation_flags_the_frames_the_clamp_changed():
     assert g.command[:, j].min() >= 0.0
 
 
+def test_excess_marks_the_frames_the_clamp_changed():
+    """The clamped amounts the summary warns by, and grounding's own clamp mask, mark the same frames."""
+    rng = np.random.default_rng(0)
+    frames = 120
+    blend = np.clip(np.cumsum(rng.normal(0, 0.08, (frames, 52)), axis=0), 0, 1)  # wanders into both bounds
+    head = np.cumsum(rng.normal(0, 0.05, (frames, 3)), axis=0)
+    spec = load_spec()
+    grounded = grounding.ground(FaceMotion(expression=blend, pose=head, fps=30.0), spec)
+    span = spec.vector("q_max") - spec.vector("q_min")
+    assert grounded.excess.shape == grounded.saturated.shape and grounded.saturated.any()
+    np.testing.assert_array_equal(grounded.excess > 1e-9 * span, grounded.saturated)
+
+
 def test_sixty_fps_motion_gets_five_ticks_per_frame():
     g = grounding.ground(smile_motion(frames=30, fps=60.0), SPEC)
     assert g.ticks_per_frame == 5 and g.command.shape[0] == 150

@@ -2,8 +2,7 @@
 
 `run_demo` is what `realm-sim demo` runs: every input is checked before the long stages start, each
 stage shows a progress bar and is timed, and the run folder (docs/design.md, "Run folder") is written
-through `output_folder`, so an interrupted run leaves nothing under the final name. `ground_clip`,
-`RunRender` (the video: the face over the strip, with the audio track) and `simulate_run` (simulate,
+through `output_folder`, so an interrupted run leaves nothing under the final name. `RunRender` (the video: the face over the strip, with the audio track) and `simulate_run` (simulate,
 encode, write the run folder) are shared with `realm-sim play`. `render_panels` drives several face
 motions through one twin and writes them side by side as one labelled video (`realm-sim render`, the
 study kit).
@@ -196,21 +195,6 @@ class RunRender:
             self.recording.close()
 
 
-def ground_clip(motion: FaceMotion, spec, rules=None):
-    """(grounding's output for `motion`, excess): excess is frames x C, how far (channel units) each
-    frame's calibrated target lay beyond [q_min, q_max] before the clamp, 0 inside (the summary's
-    saturation warning weighs it)."""
-    from realm_sim.grounding import calibration, ground, retarget, smoothing
-
-    rules = rules if rules is not None else retarget.load_rules(channels=spec.names)
-    grounded = ground(motion, spec, rules)
-    # The stages of `ground` before its clamp, repeated: Grounded carries only the clamp's mask.
-    q_smooth, _, _ = smoothing.smooth(retarget.retarget(motion, rules, spec), motion.fps)
-    u = calibration.calibrate(q_smooth, calibration.reference(q_smooth, fps=motion.fps), spec.vector("q0"))
-    excess = np.maximum(spec.vector("q_min") - u, 0.0) + np.maximum(u - spec.vector("q_max"), 0.0)
-    return grounded, excess
-
-
 def simulate_run(stages: Stages, folder: Path, twin, command: np.ndarray, fps: float, *, target=None,
                  saturated=None, excess=None, motion: FaceMotion | None = None, source: str | None = None,
                  render: RunRender | None = None, progress: bool = False):
@@ -256,6 +240,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
     from threadpoolctl import threadpool_limits
 
     from realm_sim.audio import audio_features, load_audio
+    from realm_sim.grounding import ground
     from realm_sim.grounding.retarget import load_rules
     from realm_sim.spec import load_spec
     from realm_sim.twin import Twin
@@ -289,14 +274,14 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
         with stages.time("generate", bar=False):
             motion = _generate(policy, features, fps, seed, progress)
         with stages.time("ground"):
-            grounded, excess = ground_clip(motion, spec, rules)
+            grounded = ground(motion, spec, rules)
         render = None
         if renderer is not None:
             render = resources.enter_context(RunRender(
                 tmp, renderer, fps=fps, frames=motion.frames, command=grounded.command, rate_hz=grounded.rate_hz,
                 video=video, rerun=rerun, strip=strip, audio=(samples, sample_rate), gate=motion.gate, still=True))
         _, summary = simulate_run(stages, tmp, twin, grounded.command, fps, target=grounded.target,
-                                  saturated=grounded.saturated, excess=excess, motion=motion,
+                                  saturated=grounded.saturated, excess=grounded.excess, motion=motion,
                                   source=str(audio_path), render=render, progress=progress)
         timings = {"audio": str(audio_path), "seed": seed, "checkpoint": str(getattr(policy, "source", checkpoint)),
                    "stages_s": stages.seconds, "stages_cpu_s": stages.cpu_seconds}

@@ -59,7 +59,7 @@ from realm_sim.atomic import atomic_path
 from realm_sim.audio import MAX_SAMPLE_RATE_HZ, MIN_SAMPLE_RATE_HZ
 from realm_sim.errors import InputError
 from realm_sim.grounding import retarget
-from realm_sim.grounding.limiter import Limiter
+from realm_sim.grounding.limiter import Limiter, clamp_excess
 from realm_sim.motion import FaceMotion
 from realm_sim.spec import ChannelSpec
 from realm_sim.twin import runlog
@@ -432,7 +432,8 @@ class ViewProcess:
         import subprocess
 
         check_port(port)
-        self.process = subprocess.Popen([sys.executable, "-c", "from realm_sim.apps.live import _serve_view; _serve_view()"],
+        serve = "from realm_sim.apps.live import _serve_view; _serve_view()"
+        self.process = subprocess.Popen([sys.executable, "-c", serve],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=False)
         _write_message(self.process.stdin, (spec, int(port), tuple(size)))
         reply = self.process.stdout.readline().decode().strip()
@@ -512,6 +513,7 @@ class LiveResult:
     sim: SimResult
     target: np.ndarray  # ticks x C, the target at the servo rate (the Limiter's segments; held ones included)
     saturated: np.ndarray  # slots x C
+    excess: np.ndarray  # slots x C: how far each slot's target lay beyond the range before the clamp
     motion: FaceMotion | None
     latency: dict
     guard_count: int
@@ -582,6 +584,7 @@ class _LiveRun:
         self.limiter, self.twin = Limiter(spec, self.fps), Twin(spec)
         self.tpf, self.steps = self.limiter.ticks_per_frame, spec.timing.steps_per_tick
         self.dt = 1.0 / spec.timing.servo_hz
+        self.q_min, self.q_max = spec.vector("q_min"), spec.vector("q_max")
         self.delay_s = self.stream.latency_s + config.margin_s
         self.anchor = AudioAnchor()
         self.samples_in = 0
@@ -599,6 +602,7 @@ class _LiveRun:
         self.missed, self.dropped, self.skipped, self.faults = [], [], [], []
         self.miss_s: list[float] = []  # when each of `missed` was missed
         self.commands, self.targets, self.achieved, self.forces, self.saturated = [], [], [], [], []
+        self.excess: list[np.ndarray] = []  # per slot: how far its target lay beyond the range (the summary's)
         self.late_ticks = self.late_after_model = 0
         self.max_late = 0.0
         self.view = None
@@ -752,6 +756,7 @@ class _LiveRun:
             state = self.limiter.rest_state()
         block, block_target, mask = self.limiter.push(*state)
         self.saturated.append(mask)
+        self.excess.append(clamp_excess(state[0], self.q_min, self.q_max))
         if self.view is not None:
             n = len(self.commands)
             ticks = None if not n else ((np.arange(n - self.tpf, n)) * self.dt, np.array(self.targets[-self.tpf:]),
@@ -799,15 +804,7 @@ class _LiveRun:
             # One thread each: batch-1 inference and small FFTs / matrix products are slower with thread
             # hand-offs on a busy machine (docs/BENCHMARKS.md, "Live").
             with torch_threads(1), threadpool_limits(1):
-                while self.last_arrival_s is None:  # the first chunk places the audio clock
-                    now = clock.now()
-                    self._step_model(now)
-                    if self.last_arrival_s is None:
-                        if source.exhausted:
-                            raise InputError(f"{source.name}: no audio arrived (the input is empty)")
-                        if now - start_s > config.stall_timeout_s or getattr(source, "stalled", False):
-                            raise InputError(f"{source.name}: no audio arrived within {config.stall_timeout_s:g} s")
-                        clock.sleep_until(now + self.dt)
+                self._await_first_audio(start_s)
                 self.twin.reset()
                 t0, n = max(self._due(0), clock.now()), 0
                 while True:
@@ -844,13 +841,7 @@ class _LiveRun:
                     n += 1
         except KeyboardInterrupt:
             ended = "interrupted"
-            if block:  # keep whole slots only
-                cut = len(self.commands) - (block_ticks - len(block))
-                for log in (self.commands, self.targets, self.achieved, self.forces):
-                    del log[cut:]
-                if block_ticks == self.tpf:
-                    self.saturated.pop()
-                    self.first_tick.pop(self.last_slot_frame, None)
+            self._drop_partial_slot(block, block_ticks)
         finally:
             stop.set()
             if model is not None:
@@ -860,6 +851,31 @@ class _LiveRun:
         load = {"loadavg_start": list(load_start), "loadavg_end": list(os.getloadavg()), "cpus": os.cpu_count(),
                 "process_cpu_s": time.process_time() - cpu_start}
         return self._result(ended, frames_rendered, load)
+
+    def _await_first_audio(self, start_s: float) -> None:
+        """Step the model until the first chunk arrives (it places the audio clock); InputError if none comes."""
+        config, source, clock = self.config, self.source, self.clock
+        while self.last_arrival_s is None:
+            now = clock.now()
+            self._step_model(now)
+            if self.last_arrival_s is None:
+                if source.exhausted:
+                    raise InputError(f"{source.name}: no audio arrived (the input is empty)")
+                if now - start_s > config.stall_timeout_s or getattr(source, "stalled", False):
+                    raise InputError(f"{source.name}: no audio arrived within {config.stall_timeout_s:g} s")
+                clock.sleep_until(now + self.dt)
+
+    def _drop_partial_slot(self, block: list, block_ticks: int) -> None:
+        """After an interrupt, keep whole slots only: drop the ticks of the slot being played."""
+        if not block:
+            return
+        cut = len(self.commands) - (block_ticks - len(block))
+        for log in (self.commands, self.targets, self.achieved, self.forces):
+            del log[cut:]
+        if block_ticks == self.tpf:
+            self.saturated.pop()
+            self.excess.pop()
+            self.first_tick.pop(self.last_slot_frame, None)
 
     # -- the record ----------------------------------------------------------------------------------------
     def _result(self, ended: str, frames_rendered: int | None, load: dict) -> LiveResult:
@@ -915,8 +931,8 @@ class _LiveRun:
             "ticks": ticks,
             "late_ticks": self.late_ticks,
             "late_ticks_after_model": self.late_after_model,
-            "late_tick_rule": f"a servo tick whose command went out more than one servo period ({1e3 * self.dt:.2f} ms) "
-                              "after its time: the loop was busy (the model's step when after_model, else the OS or "
+            "late_tick_rule": f"a servo tick whose command went out more than one servo period "
+                              f"({1e3 * self.dt:.2f} ms) after its time: the loop was busy (the model's step when after_model, else the OS or "
                               "the interpreter); the twin still steps it, a servo would have held the last command "
                               "that long",
             "max_tick_lateness_s": self.max_late,
@@ -938,6 +954,7 @@ class _LiveRun:
             },
         }
         return LiveResult(sim=sim, target=np.array(self.targets), saturated=np.array(self.saturated, dtype=bool),
+                          excess=np.array(self.excess).reshape(len(self.excess), len(self.spec)),
                           motion=motion, latency=latency, guard_count=self.limiter.guard_count, ended=ended,
                           frames=len(self.saturated))
 
@@ -957,8 +974,8 @@ def write_live_run(folder: str | os.PathLike, result: LiveResult, spec: ChannelS
                    source: str | None = None) -> dict:
     """The run folder of `play` (runlog: violations counted from commands.npz read back) plus latency.json."""
     summary = runlog.write_run(folder, result.sim, spec, fps=result.latency["fps"], force_limit=force_limit,
-                               target=result.target, saturated=result.saturated, motion=result.motion,
-                               source=source)
+                               target=result.target, saturated=result.saturated, excess=result.excess,
+                               motion=result.motion, source=source)
     with atomic_path(Path(folder) / LATENCY_FILE) as tmp:
         tmp.write_text(json.dumps(result.latency, indent=1) + "\n")
     return summary

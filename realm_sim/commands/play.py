@@ -133,13 +133,13 @@ def _read_inputs(args: argparse.Namespace):
 
 def _ground(path: Path, motion: FaceMotion, spec, rules) -> _Stream:
     """Face motion through the grounding path, its errors naming `path`."""
-    from realm_sim.apps.demo import ground_clip
+    from realm_sim.grounding import ground
 
     try:
-        grounded, excess = ground_clip(motion, spec, rules)
+        grounded = ground(motion, spec, rules)
     except InputError as err:  # a motion the spec cannot drive (frame rate, preset): name it
         raise InputError(f"{path}: {err}") from None
-    return _Stream(grounded.command, grounded.fps, grounded.target, grounded.saturated, excess, motion)
+    return _Stream(grounded.command, grounded.fps, grounded.target, grounded.saturated, grounded.excess, motion)
 
 
 def _print_summary(out: Path, written: list[str], summary: dict, stages) -> None:

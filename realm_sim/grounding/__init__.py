@@ -22,6 +22,7 @@ class Grounded:
     target: np.ndarray  # ticks x C: after smoothing, calibration and clamp, before Ruckig (the frames' segments)
     command: np.ndarray  # ticks x C: Ruckig's output, one row per servo tick
     saturated: np.ndarray  # frames x C bool: frames whose target the clamp changed
+    excess: np.ndarray  # frames x C: how far (channel units) each frame's target lay beyond the range, 0 inside
     rate_hz: float  # servo rate
     fps: float  # frame rate of the motion
     guard_count: int = 0  # (tick, channel) entries the limiter's final clip changed (expected 0)
@@ -50,8 +51,9 @@ def ground(motion: FaceMotion, spec: ChannelSpec, rules: retarget.RetargetRules 
         q_ref = calibration.reference(q_smooth, neutral_frames, motion.fps)
     u = calibration.calibrate(q_smooth, q_ref, spec.vector("q0"))
     command, target, saturated, guard_count = limiter.limit(u, v_smooth, a_smooth, spec, motion.fps)
-    return Grounded(target=target, command=command, saturated=saturated, rate_hz=spec.timing.servo_hz,
-                    fps=float(motion.fps), guard_count=guard_count)
+    excess = limiter.clamp_excess(u, spec.vector("q_min"), spec.vector("q_max"))
+    return Grounded(target=target, command=command, saturated=saturated, excess=excess,
+                    rate_hz=spec.timing.servo_hz, fps=float(motion.fps), guard_count=guard_count)
 
 
 class StreamingGrounder:

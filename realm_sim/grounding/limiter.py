@@ -66,6 +66,12 @@ _NEAR = 0.01  # offline, a channel whose target is this fraction of its span fro
 _CHECK_FRAMES = 30  # offline, the range check of all channels runs over this many frames at once
 
 
+def clamp_excess(position: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
+    """How far (channel units) each position lies beyond [q_min, q_max]; 0 inside."""
+    position = np.asarray(position, float)
+    return np.maximum(q_min - position, 0.0) + np.maximum(position - q_max, 0.0)
+
+
 def clamp(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, q_min: np.ndarray,
           q_max: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(position, velocity, acceleration, clamp-changed mask): clamped, with the derivatives zeroed where
