@@ -8,7 +8,6 @@ Prints one JSON object (and writes it to experiments/results/bench_dataset.json)
 import argparse
 import json
 import os
-import platform
 import resource
 import shutil
 import subprocess
@@ -16,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from realm_sim import machine
 from realm_sim import detectors
 from realm_sim.data.datasets import open_dataset
 
@@ -41,7 +41,7 @@ def main() -> int:
     blinks = detectors.blink_statistics(
         [detectors.eye_openness_from_blendshapes(c.listener_motion.blendshapes) for c in clips], clips[0].fps)
     result = {
-        "command": " ".join(command), "machine": f"{platform.processor() or platform.machine()}, "
+        "command": " ".join(command), "machine": f"{machine.cpu_model()}, "
                                                  f"{os.cpu_count()} CPU cores, no GPU",
         "clips": meta["summary"]["clips"], "hours": meta["summary"]["hours"], "size_mb": round(size_mb, 1),
         "generate_s": round(generate_s, 1), "generate_cpu_s": round(generate_cpu_s, 1),

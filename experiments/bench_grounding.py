@@ -16,6 +16,7 @@ import time
 import numpy as np
 from ruckig import InputParameter, OutputParameter, Ruckig, Synchronization
 
+from realm_sim import machine
 from realm_sim import grounding
 from realm_sim import spec as spec_module
 from realm_sim.data import synth
@@ -157,7 +158,7 @@ def main() -> None:
     parser.add_argument("--baseline", help="a limiter module file to time ground() with as well")
     args = parser.parse_args()
     spec = spec_module.load_spec()
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    print(f"machine: {machine.cpu_model()}, python {platform.python_version()}")
     for name, (v, a, j) in reference_peaks().items():
         print(f"reference {name}: peak v {v:.3f}/s, a {a:.1f}/s^2, j {j:.0f}/s^3 (per unit travel; nod in rad)")
     print("channel, motion, travel, peak v, a, j, limit v, a, j (spec now: v, a, j)")

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import socket
 import subprocess
 import sys
@@ -32,6 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from realm_sim import machine  # noqa: E402
 from realm_sim import constants  # noqa: E402
 from realm_sim.atomic import atomic_path  # noqa: E402
 from realm_sim.audio import load_wav, save_wav  # noqa: E402
@@ -123,7 +123,7 @@ def main() -> None:
     args = parser.parse_args()
     report = {"command": "python experiments/bench_live.py --seconds %g" % args.seconds
                          + (f" --checkpoint {args.checkpoint}" if args.checkpoint else ""),
-              "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, no GPU",
+              "machine": f"{machine.cpu_model()}, {machine.cpu_count()} CPUs, no GPU",
               "loadavg_before": [round(x, 2) for x in os.getloadavg()], "audio_s": args.seconds}
     with tempfile.TemporaryDirectory() as tmp:
         wav = Path(tmp) / "speech.wav"

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -32,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 from policies.realm.checkpoint import Normalization  # noqa: E402
 from policies.realm.inference import DEFAULT_CHECKPOINT, RealmPolicy, RealmStream  # noqa: E402
 from policies.realm.model import RealmConfig, RealmGenerator  # noqa: E402
+from realm_sim import machine  # noqa: E402
 from realm_sim import audio, constants  # noqa: E402
 from realm_sim.atomic import atomic_path  # noqa: E402
 
@@ -101,7 +101,7 @@ def main() -> int:
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     load_start = os.getloadavg()[0]
-    result = {"machine": f"{platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread",
+    result = {"machine": f"{machine.cpu_model()}, torch {torch.__version__}, 1 thread",
               "throughput_vico_128": throughput(args.repeats), "streaming_robot": streaming(args.chunk_ms)}
     result["load_average"] = {"start": round(load_start, 2), "end": round(os.getloadavg()[0], 2)}
     with atomic_path(ROOT / "experiments" / "results" / "bench_realm.json") as tmp:

@@ -14,7 +14,6 @@ import hashlib
 import io
 import json
 import math
-import platform
 import shlex
 import sys
 import tempfile
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from realm_sim import machine
 from realm_sim import evaluation
 from realm_sim.atomic import atomic_path, write_json
 from realm_sim.cli import main as cli_main
@@ -300,8 +300,8 @@ def header(title: str, scale: Scale, wall_s: float) -> str:
                                    + sys.argv[1:])
     return "\n".join([
         f"# {title}", "",
-        f"Command: `{command}`  ", f"Wall time: {wall_s:.0f} s on {platform.machine()} "
-        f"({platform.processor() or 'CPU'}, {torch.get_num_threads()} torch thread, shared 2-core machine, no GPU)  ",
+        f"Command: `{command}`  ", f"Wall time: {wall_s:.0f} s on {machine.cpu_model()} "
+        f"({machine.cpu_count()} CPUs, {torch.get_num_threads()} torch thread, no GPU)  ",
         f"Scale ({scale.name}): {scale.note}  ",
         f"Models trained by this run: {len(TRAINED)} ({sum(t for _, t in TRAINED):.0f} s of training); "
         f"reused from the cache (trained by an earlier script, time not included): {len(set(REUSED))}  ",
