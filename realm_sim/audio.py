@@ -147,7 +147,8 @@ def mel_band_centres_hz(sample_rate_hz: float, n_mels: int = N_MELS) -> np.ndarr
 
 def frame_windows(samples: np.ndarray, sample_rate_hz: float, fps: float, k0: int, k1: int,
                   window_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Windows of frames k0..k1-1 ((k1-k0) x N) centred at (k + 0.5) / fps, zero beyond the clip; and the Hann window."""
+    """Windows of frames k0..k1-1 ((k1-k0) x N) centred at (k + 0.5) / fps, zero beyond the clip; and the Hann
+    window."""
     n = window_samples(window_s, sample_rate_hz)
     centres = np.floor((np.arange(k0, k1) + 0.5) / fps * sample_rate_hz).astype(np.int64)
     starts = centres - n // 2

@@ -36,14 +36,16 @@ def assert_safe(command: np.ndarray, start: np.ndarray = Q0) -> None:
 # the CPU to flush them to zero, which hypothesis refuses to generate under.
 finite = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False, allow_infinity=False, allow_subnormal=False,
                    width=64)
-unit_heavy = st.one_of(st.floats(0.0, 1.0, allow_subnormal=False), st.sampled_from([0.0, 1.0, -5.0, 30.0, 1e4, -1e4]), finite)
+unit_heavy = st.one_of(st.floats(0.0, 1.0, allow_subnormal=False), st.sampled_from([0.0, 1.0, -5.0, 30.0, 1e4, -1e4]),
+                       finite)
 
 
 @st.composite
 def motions(draw, max_frames=36):
     frames = draw(st.integers(1, max_frames))
     x = draw(arrays(np.float64, (frames, 52), elements=unit_heavy))
-    head = draw(arrays(np.float64, (frames, 3), elements=st.one_of(st.floats(-0.6, 0.6, allow_subnormal=False), finite)))
+    head = draw(arrays(np.float64, (frames, 3),
+                       elements=st.one_of(st.floats(-0.6, 0.6, allow_subnormal=False), finite)))
     fps = draw(st.sampled_from([30.0, 60.0]))
     return FaceMotion(x, head, fps)
 

@@ -77,7 +77,8 @@ def test_dtw_batches_and_chunks_agree_with_the_table(monkeypatch):
 
 
 @settings(max_examples=40, deadline=None)
-@given(arrays(np.float64, st.tuples(st.integers(1, 12), st.integers(1, 3)), elements=st.floats(-5, 5, allow_subnormal=False)),
+@given(arrays(np.float64, st.tuples(st.integers(1, 12), st.integers(1, 3)),
+              elements=st.floats(-5, 5, allow_subnormal=False)),
        st.integers(1, 12), st.integers(0, 2**16))
 def test_dtw_is_the_table_and_at_most_the_diagonal(x, frames, seed):
     y = np.random.default_rng(seed).uniform(-5, 5, (frames, x.shape[1]))

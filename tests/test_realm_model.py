@@ -106,7 +106,8 @@ def test_shifted_alibi_bias_and_its_switch(context):
                 assert bias[h, i, jj].item() == pytest.approx(want)
     off = fusion_attention_bias(tiny(shifted_attention=False, speaker_context_windows=context))
     assert torch.equal(torch.isinf(off), torch.isinf(bias)) and (off[~torch.isinf(off)] == 0).all()
-    zero_tau = fusion_attention_bias(tiny(delay_frames=0, speaker_context_windows=context))  # tau = 0 is a distance bias, not "off"
+    # tau = 0 is a distance bias, not "off"
+    zero_tau = fusion_attention_bias(tiny(delay_frames=0, speaker_context_windows=context))
     assert not torch.equal(zero_tau, off)
 
 

@@ -31,7 +31,8 @@ def toy_dataset(n_clips=3, frames=64, seed=0):
         x = 0.3 + 0.2 * np.sin(2 * np.pi * (0.5 + 0.1 * i) * t)[:, None] * np.linspace(0.2, 1, 52)[None]
         r = 0.1 * np.cos(2 * np.pi * 0.7 * t)[:, None] * np.ones((1, 3))
         features = rng.standard_normal((frames, 81)).astype(np.float32)
-        clips.append(SimpleNamespace(clip_id=f"c{i}", speaker_features=features, listener_motion=FaceMotion(x, r, 30.0)))
+        clips.append(SimpleNamespace(clip_id=f"c{i}", speaker_features=features,
+                                     listener_motion=FaceMotion(x, r, 30.0)))
     return SimpleNamespace(preset="robot", fps=30.0, splits=("train",), clips=lambda split: clips)
 
 

@@ -116,13 +116,15 @@ def _write(tmp_path, text):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("channels:\n  jaw_pitch: {bias: 1.0, subtract: {jawOpn: 1.0}}\n", "jaw_pitch: subtract: unknown blendshape or head input 'jawOpn'"),
+    ("channels:\n  jaw_pitch: {bias: 1.0, subtract: {jawOpn: 1.0}}\n",
+     "jaw_pitch: subtract: unknown blendshape or head input 'jawOpn'"),
     ("channels:\n  jaw_pitchh: {bias: 1.0}\n", "channel jaw_pitchh: unknown channel"),
     ("channels:\n  jaw_pitch: {bias: 1.0, add: {jawOpen: .nan}}\n", "weight must be a finite number"),
     ("channels:\n  jaw_pitch: {bias: 1.0, add: {jawOpen: -1}}\n", "weight must be >= 0"),
     ("channels:\n  jaw_pitch: {add: {jawOpen: 1}}\n", "missing entry 'bias'"),
     ("channels:\n  jaw_pitch: {bias: 1, scale: 2}\n", "unknown entry 'scale'"),
-    ("channels:\n  nose_wrinkle: {bias: 0, max: [{weight: 1, of: [noseSneerLeft, noseSneer]}]}\n", "max[0]: unknown blendshape"),
+    ("channels:\n  nose_wrinkle: {bias: 0, max: [{weight: 1, of: [noseSneerLeft, noseSneer]}]}\n",
+     "max[0]: unknown blendshape"),
     ("channels: [1, 2]\n", "non-empty 'channels' mapping"),
     ("channels: {jaw_pitch: {bias: 1\n", "cannot read rules file"),
 ])

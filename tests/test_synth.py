@@ -165,8 +165,10 @@ def test_cli_synth_prints_summary_and_refuses_bad_input(tmp_path, capsys):
                             (["--duration-s", "4", "1e6"], "--duration-s must be"),
                             (["--fps", "1e9"], "--fps must be between 10 and 240"),
                             (["--fps", "1e-3"], "--fps must be between"),
-                            (["--clips", "1000000000"], "--clips must be 3 (one per split: train, test, ood) to 100000")):
-        assert cli.main(["dataset", "synth", "--out", str(tmp_path / "x"), *(["--clips", "3"] if "--clips" not in option else []), *option]) == 2
+                            (["--clips", "1000000000"],
+                             "--clips must be 3 (one per split: train, test, ood) to 100000")):
+        assert cli.main(["dataset", "synth", "--out", str(tmp_path / "x"),
+                         *(["--clips", "3"] if "--clips" not in option else []), *option]) == 2
         assert message in capsys.readouterr().err
     with pytest.raises(SystemExit) as usage:  # argparse's errors are one line too
         cli.main(["dataset", "synth", "--out", str(tmp_path / "x"), "--seed", "-1"])

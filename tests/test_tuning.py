@@ -127,8 +127,8 @@ def test_pareto_front_and_knee_on_synthetic_numbers():
 
 def _row(setting, rmse, jerk, **extra):
     row = {"setting": setting, "label": f"g: limits ×{setting}", "current": setting == 0, "status": "ok",
-           "tracking_rmse": rmse, "jerk": jerk, "lag_ms": 20.0, "peak_force_ratio": 0.5, "overshoots": 0, "violations": 0,
-           "blink_retention": 1.0, "blink_travel": 0.95, "nod_amplitude": 0.97, "nod_lag_ms": 30.0}
+           "tracking_rmse": rmse, "jerk": jerk, "lag_ms": 20.0, "peak_force_ratio": 0.5, "overshoots": 0,
+           "violations": 0, "blink_retention": 1.0, "blink_travel": 0.95, "nod_amplitude": 0.97, "nod_lag_ms": 30.0}
     row.update(extra)
     return row
 

@@ -8,8 +8,9 @@ trajectory is what feeds back (the coarse pathway is trained on exactly that in 
 refinement adds each window's stochastic expression residual and never feeds back. The noise of
 window k is the k-th draw of a generator seeded with `seed`, and with the event sampler blinks, gaze
 shifts and nods are drawn frame after frame from the decoder's hazards by an `events.EventSampler`
-seeded with `seed` too, so the same seed gives the same output in batch and in streaming mode. A tail shorter than W is generated from features padded with the last frame and cut;
-a clip shorter than one window is refused.
+seeded with `seed` too, so the same seed gives the same output in batch and in streaming mode. A tail
+shorter than W is generated from features padded with the last frame and cut; a clip shorter than one
+window is refused.
 """
 
 from __future__ import annotations

@@ -2,8 +2,9 @@
 
 `run_demo` is what `realm-sim demo` runs: every input is checked before the long stages start, each
 stage shows a progress bar and is timed, and the run folder (docs/design.md, "Run folder") is written
-through `output_folder`, so an interrupted run leaves nothing under the final name. `RunRender` (the video: the face over the strip, with the audio track) and `simulate_run` (simulate,
-encode, write the run folder) are shared with `realm-sim play`. `render_panels` drives several face
+through `output_folder`, so an interrupted run leaves nothing under the final name. `RunRender` (the
+video: the face over the strip, with the audio track) and `simulate_run` (simulate, encode, write the run
+folder) are shared with `realm-sim play`. `render_panels` drives several face
 motions through one twin and writes them side by side as one labelled video (`realm-sim render`, the
 study kit).
 """

@@ -932,9 +932,9 @@ class _LiveRun:
             "late_ticks": self.late_ticks,
             "late_ticks_after_model": self.late_after_model,
             "late_tick_rule": f"a servo tick whose command went out more than one servo period "
-                              f"({1e3 * self.dt:.2f} ms) after its time: the loop was busy (the model's step when after_model, else the OS or "
-                              "the interpreter); the twin still steps it, a servo would have held the last command "
-                              "that long",
+                              f"({1e3 * self.dt:.2f} ms) after its time: the loop was busy (the model's step when "
+                              "after_model, else the OS or the interpreter); the twin still steps it, a servo would "
+                              "have held the last command that long",
             "max_tick_lateness_s": self.max_late,
             "audio_to_command_s": _stats(self.first_tick[k] - self.arrival[k] for k in played),
             "compute_s": _stats(self.compute.values()),

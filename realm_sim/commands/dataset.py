@@ -118,7 +118,8 @@ def format_summary(s: dict) -> str:
                  f"({s['blinks_tied_to_pauses']} tied to pause onsets)")
     lines.append("cues " + ", ".join(f"{k} {v}" for k, v in s["cues"].items()))
     lines.append("reactions " + ", ".join(f"{k} {v}" for k, v in s["reactions"].items()))
-    lines.append(f"lag {s['lag_frames']} frames; histogram " + ", ".join(f"{k}: {v}" for k, v in s["lag_histogram"].items()))
+    histogram = ", ".join(f"{k}: {v}" for k, v in s["lag_histogram"].items())
+    lines.append(f"lag {s['lag_frames']} frames; histogram {histogram}")
     return "\n".join(lines)
 
 

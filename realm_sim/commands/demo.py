@@ -7,8 +7,8 @@ Usage:
 
 Writes the run folder: motion.npz (REALM's listener motion), commands.npz, tracking.csv, summary.json,
 timings.json, video.mp4 (the front camera with the speaker's audio and a strip: waveform,
-gate, key channels commanded vs achieved, time cursor; --no-strip leaves it out), still.png (its middle frame) and, with --rerun,
-recording.rrd.
+gate, key channels commanded vs achieved, time cursor; --no-strip leaves it out), still.png (its middle
+frame) and, with --rerun, recording.rrd.
 """
 
 from __future__ import annotations

@@ -52,7 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="run on a virtual clock: deterministic, as fast as the CPU allows")
     parser.add_argument("--rerun-serve", action="store_true",
                         help="serve a live Rerun view on 127.0.0.1 (face video and key channels)")
-    parser.add_argument("--rerun-port", type=between(1, 65535), default=9876, help="gRPC port of the live view (default 9876)")
+    parser.add_argument("--rerun-port", type=between(1, 65535), default=9876,
+                        help="gRPC port of the live view (default 9876)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
 
 

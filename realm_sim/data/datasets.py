@@ -1,4 +1,5 @@
-"""Listener-motion data sets behind one interface: the synthetic benchmark, ViCo and L2L, plus normalisation and windows.
+"""Listener-motion data sets behind one interface: the synthetic benchmark, ViCo and L2L, plus normalisation and
+windows.
 
 `open_dataset(root)` detects the layout (docs/design.md, "Data set on disk"; docs/data.md):
 - synthetic (robot preset): `dataset.json` and `<split>/<clip>/{speaker.wav, speaker.npz, listener.npz}`;
@@ -229,7 +230,8 @@ def _open_vico(root: Path, options: dict) -> ListenerDataset:
         reader = csv.DictReader(f)
         missing = [c for c in VICO_COLUMNS if c not in (reader.fieldnames or [])]
         if missing:
-            raise InputError(f"{index_path}: missing column(s) {', '.join(missing)} (expected {', '.join(VICO_COLUMNS)})")
+            raise InputError(f"{index_path}: missing column(s) {', '.join(missing)} "
+                             f"(expected {', '.join(VICO_COLUMNS)})")
         rows = list(reader)
     index: dict[str, list] = {s: [] for s in VICO_SPLITS}
     for line, row in enumerate(rows, start=2):
@@ -283,7 +285,8 @@ def _load_vico_clip(ds: ListenerDataset, split: str, entry: dict) -> Clip:
     listener = _vico_motion(_vico_coefficients(entry["listener"]))
     speaker = _vico_motion(_vico_coefficients(entry["speaker"]))
     if speaker.frames != listener.frames:
-        raise InputError(f"{entry['speaker']}: {speaker.frames} frames but {entry['listener'].name} has {listener.frames}")
+        raise InputError(f"{entry['speaker']}: {speaker.frames} frames but {entry['listener'].name} "
+                         f"has {listener.frames}")
     feats = _speaker_features(entry["wav"], listener.frames, ds.fps, ds._options, stored=entry["stored"])
     return Clip(entry["clip_id"], split, feats, speaker, listener, entry["listener_id"], entry["speaker_id"],
                 ds.fps, entry["wav"] if entry["wav"].is_file() else None)

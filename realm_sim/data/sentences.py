@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 SUBJECTS = ("I", "we", "my sister", "my brother", "the neighbours", "our teacher", "a friend of mine",
-            "the new manager", "my grandmother", "the kids", "everyone at work", "the doctor", "my cousin", "the driver", "our landlord",
-            "the old man next door", "my partner", "the whole team")
+            "the new manager", "my grandmother", "the kids", "everyone at work", "the doctor", "my cousin",
+            "the driver", "our landlord", "the old man next door", "my partner", "the whole team")
 VERBS = ("talked about", "found", "bought", "forgot", "painted", "visited", "cooked", "fixed", "lost", "borrowed",
          "cleaned", "remembered", "carried", "sold", "described", "ordered", "waited for", "looked at", "built",
          "planned", "finished", "noticed", "photographed", "moved")

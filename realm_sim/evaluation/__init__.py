@@ -327,7 +327,8 @@ def format_report(report: dict, label: str = "prediction") -> str:
     d = report.get("drift")
     if d:
         text.append("head drift: largest excursion "
-                    + ", ".join(f"{k} {v:.1f}°" for k, v in d["max_excursion_deg"].items()) + "; trend " + ", ".join(f"{k} {v:+.1f}°" for k, v in d["trend_deg"].items()))
+                    + ", ".join(f"{k} {v:.1f}°" for k, v in d["max_excursion_deg"].items())
+                    + "; trend " + ", ".join(f"{k} {v:+.1f}°" for k, v in d["trend_deg"].items()))
     r = report.get("react")
     if r:
         text += [react_table([([label], r, False), (["appropriate set"], r, True)], ["method"]), REACT_NOTE,
