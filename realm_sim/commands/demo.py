@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from realm_sim.commands._types import seed
+from realm_sim.commands._types import add_face_argument, seed
 
 
 def add_arguments(parser) -> None:
@@ -32,7 +32,7 @@ def add_arguments(parser) -> None:
                         help="retargeting rules (default: models/ameca_retarget.yaml)")
     parser.add_argument("--size", default="640x480", help="face panel size WxH (default: 640x480)")
     parser.add_argument("--camera", default="front", help="scene camera (default: front)")
-    parser.add_argument("--face", default="skin", help="face variant: skin (default) or primitive")
+    add_face_argument(parser)
     parser.add_argument("--no-strip", dest="strip", action="store_false",
                         help="study mode: the video shows the face alone, without the signal strip")
     parser.add_argument("--no-video", dest="video", action="store_false", help="skip rendering")

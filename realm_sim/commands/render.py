@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from realm_sim.commands._types import add_face_argument
 from realm_sim.errors import InputError
 
 
@@ -24,7 +25,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--rules", type=Path, default=None, help="retargeting rules file")
     parser.add_argument("--camera", default="front", help="scene camera (default: front)")
     parser.add_argument("--size", default="320x320", help="panel size WxH (default: 320x320)")
-    parser.add_argument("--face", default="skin", help="face variant: skin (default) or primitive")
+    add_face_argument(parser)
     parser.add_argument("--out", required=True, type=Path, help="output video (.mp4)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing video")
 

@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 
 from realm_sim import constants
+from realm_sim.commands._types import add_face_argument
 from realm_sim.errors import InputError
 from realm_sim.util import parse_size
 
@@ -24,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera", default="front", help="scene camera: front, three_quarter, side")
     parser.add_argument("--size", default="640x480", help="image size WxH, at least 16x16 (default 640x480)")
     parser.add_argument("--spec", default=str(constants.CHANNEL_SPEC), help="channel spec file")
-    parser.add_argument("--face", default="skin", help="face variant: skin (default) or primitive")
+    add_face_argument(parser)
     parser.add_argument("--out", required=True, help="output PNG file")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
 
