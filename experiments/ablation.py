@@ -37,6 +37,13 @@ def combination_checkpoint(work, data, scale, seed, gf: bool, rm: bool, sa: bool
     return full if rm else common.coarse_checkpoint(full)
 
 
+def jobs(work, train, scale) -> list[tuple]:
+    """The models this table trains (common.train's jobs): GF x SA and each switch, every seed."""
+    overrides = [switches(gf, sa) for gf, sa in itertools.product((True, False), repeat=2)]
+    return [(common.realm_checkpoint, (work, train, scale, seed), o)
+            for seed in scale.seeds for o in overrides + list(EVENT_SWITCHES.values())]
+
+
 def cell(work, data, ckpts, seeds) -> dict:
     """One ablation cell: each seed's report on the split, their mean and std, and whether each reacts."""
     reports = [common.evaluate(data, SPLIT, common.predictions(work, data, SPLIT, ckpt, seed))
@@ -58,6 +65,7 @@ def switches(gf: bool, sa: bool) -> dict:
 def main() -> None:
     run = common.start(__doc__)
     args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
+    common.train(jobs(args.work, train, scale), args.workers)
     combos = {}
     for gf, rm, sa in itertools.product((False, True), repeat=3):
         ckpts = [combination_checkpoint(args.work, train, scale, seed, gf, rm, sa) for seed in scale.seeds]
@@ -90,7 +98,8 @@ def main() -> None:
             "## The paper's ablation (ViCo D_test) — for reference, not comparable", "",
             evaluation.markdown_table(paper, ["GF", "RM", "SA"])]
     common.write_results(results, "ablation", "Ablation: gated fusion × refinement × shifted attention", scale,
-                         timer.seconds, "\n".join(body), {"train_data": str(train), "data": str(data), "split": SPLIT, "combinations": combos,
+                         timer.seconds, "\n".join(body),
+                         {"train_data": str(train), "data": str(data), "split": SPLIT, "combinations": combos,
                           "switches": {k: {"overrides": EVENT_SWITCHES[k], **c} for k, c in switched.items()}})
 
 

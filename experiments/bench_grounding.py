@@ -175,8 +175,8 @@ def main() -> None:
     from scipy.signal import savgol_coeffs
     for f, gain, delay in causal_lag():
         print(f"causal SG(5,2) at 30 fps, {f:g} Hz: gain {gain:.3f}, delay {delay:.1f} ms")
-    print(f"noise gain (rms out / rms in, white noise): causal "
-          f"{np.sqrt((savgol_coeffs(5, 2, pos=4) ** 2).sum()):.3f}, centred {np.sqrt((savgol_coeffs(5, 2) ** 2).sum()):.3f}")
+    causal, centred = (np.sqrt((savgol_coeffs(5, 2, pos=pos) ** 2).sum()) for pos in (4, None))
+    print(f"noise gain (rms out / rms in, white noise): causal {causal:.3f}, centred {centred:.3f}")
 
 
 if __name__ == "__main__":

@@ -70,7 +70,8 @@ def figures(latency: dict) -> dict:
         "faults": sorted({f["kind"] for f in latency["faults"]}),
         "video_frames_rendered": latency["video_frames_rendered"],
         "video_frames_skipped": latency["video_frames_skipped"],
-        "loadavg_start": latency["machine"]["loadavg_start"], "process_cpu_s": round(latency["machine"]["process_cpu_s"], 2),
+        "loadavg_start": latency["machine"]["loadavg_start"],
+        "process_cpu_s": round(latency["machine"]["process_cpu_s"], 2),
     }
 
 
@@ -110,7 +111,8 @@ def run_microphone(out: Path, checkpoint: Path | None) -> dict:
     after = [per["audio_to_command_s"][k] for k in per["frame"]
              if per["audio_to_command_s"][k] is not None and resumed <= per["arrival_s"][k] <= resumed + 2.0]
     ms = lambda s: round(1e3 * float(s), 2)  # noqa: E731
-    return {**figures(latency), "stall": {"time_s": round(stall["time_s"], 3), "duration_s": round(stall["duration_s"], 3)},
+    return {**figures(latency),
+            "stall": {"time_s": round(stall["time_s"], 3), "duration_s": round(stall["duration_s"], 3)},
             "after_stall_2s_audio_to_command_ms": {"count": len(after), "median": ms(np.median(after)),
                                                    "p99": ms(np.percentile(after, 99)), "max": ms(max(after))}}
 

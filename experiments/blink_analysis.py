@@ -23,6 +23,12 @@ PAPER = {"without refinement": (10.50, 74.65, 366.67), "unmodulated noise": (10.
          "REALM": (7.40, 18.45, 273.56)}  # ΔBPM, Δms, mean ms on ViCo (GT 292.01 ms)
 
 
+def jobs(work, train, scale) -> list[tuple]:
+    """The models this analysis trains (common.train's jobs): REALM and REALM with unmodulated noise, seed 0."""
+    seed = scale.seeds[0]
+    return [(common.realm_checkpoint, (work, train, scale, seed), o) for o in ({}, {"modulated_noise": False})]
+
+
 def condition_motions(args, scale, train, data, clips) -> dict:
     seed = scale.seeds[0]
     full = common.realm_checkpoint(args.work, train, scale, seed)
@@ -62,6 +68,7 @@ def main() -> None:
         FaceRenderer,
     )
 
+    common.train(jobs(args.work, train, scale), args.workers)
     clips = open_dataset(data).clips(SPLIT)
     fps = clips[0].fps
     motions = condition_motions(args, scale, train, data, clips)
@@ -111,8 +118,8 @@ def main() -> None:
             "", *paper]
     common.write_results(results, "blink_analysis", "Blink analysis: blendshapes, twin eyelid and rendered pixels",
                          scale, timer.seconds, "\n".join(body),
-                         {"train_data": str(train), "data": str(data), "split": SPLIT, "render_frames_per_clip": render_frames,
-                          "render_size": scale.render_size, "stats": stats})
+                         {"train_data": str(train), "data": str(data), "split": SPLIT,
+                          "render_frames_per_clip": render_frames, "render_size": scale.render_size, "stats": stats})
 
 
 if __name__ == "__main__":

@@ -92,6 +92,8 @@ def parser(description: str) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="tiny CI run (seconds); results go to WORK/quick_results")
     p.add_argument("--work", type=Path, default=DEFAULT_WORK, help=f"cache folder (default {DEFAULT_WORK})")
     p.add_argument("--results", type=Path, help="where the table and JSON go (default experiments/results)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="models trained at once, each in a process of its own with one torch thread (default 1)")
     return p
 
 
@@ -199,6 +201,30 @@ def realm_checkpoint(work: Path, data: Path, scale: Scale, seed: int, **model) -
     return path
 
 
+def train(jobs: list[tuple], workers: int) -> None:
+    """Fill the cache with the models of `jobs` ((realm_checkpoint or baseline_checkpoint, args, kwargs) each),
+    in this process with one worker, else `workers` processes at a time."""
+    if workers <= 1:
+        for job in jobs:
+            _train_one(job, keep=True)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        for trained in pool.map(_train_one, jobs):
+            TRAINED.extend(trained)
+
+
+def _train_one(job: tuple, keep: bool = False) -> list[tuple[str, float]]:
+    """One job of `train` (in a worker process unless `keep`): what it trained (name, seconds)."""
+    function, args, kwargs = job
+    if not keep:
+        TRAINED.clear()
+    function(*args, **kwargs)
+    return list(TRAINED)
+
+
 def coarse_checkpoint(realm_ckpt: Path) -> Path:
     """The same trained REALM with the refinement removed (its stage-I coarse output): the RM-off ablation."""
     from dataclasses import replace
@@ -256,8 +282,8 @@ REACTIONS = ("nod", "brow_raise", "smile")
 REACTS_AT = 0.5  # a model reacts when its nod and brow-raise responses are at least half the truth's
 REACTION_HEADERS = ["nod", "brow raise", "smile", "reacts"]
 REACTION_NOTE = (f"Reaction columns: the cue-locked `reaction_response` as a share of the truth's "
-                 f"(docs/evaluation.md); a model reacts when nod and brow raise are both at least {REACTS_AT:.0%}. No claim is drawn from a "
-                 f"cell whose model does not react.")
+                 f"(docs/evaluation.md); a model reacts when nod and brow raise are both at least {REACTS_AT:.0%}. "
+                 f"No claim is drawn from a cell whose model does not react.")
 
 
 def reacts(report: dict) -> bool:

@@ -41,6 +41,7 @@ def plot(gate: np.ndarray, onsets: np.ndarray, velocity: np.ndarray, fps: float,
 def main() -> None:
     run = common.start(__doc__)
     args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
+    common.train([(common.realm_checkpoint, (args.work, train, scale, s), {}) for s in scale.seeds], args.workers)
     per_seed = {}
     for seed in scale.seeds:
         ckpt = common.realm_checkpoint(args.work, train, scale, seed)
@@ -76,7 +77,8 @@ def main() -> None:
             "515 reactions, mean offset −0.50 frames, median 0.00 frames; top − bottom decile ΔV 0.0051, "
             "p = 3.2e-5 (no chance baseline reported)."]
     common.write_results(results, "gate_analysis", "Gate analysis with a chance baseline", scale, timer.seconds,
-                         "\n".join(body), {"train_data": str(train), "data": str(data), "split": SPLIT, "seeds": per_seed})
+                         "\n".join(body),
+                         {"train_data": str(train), "data": str(data), "split": SPLIT, "seeds": per_seed})
 
 
 if __name__ == "__main__":

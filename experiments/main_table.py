@@ -32,6 +32,12 @@ def checkpoints(work, train, scale, method):
     return [(s, common.baseline_checkpoint(work, train, scale, method, s)) for s in seeds]
 
 
+def jobs(work, train, scale) -> list[tuple]:
+    """The models this table trains (common.train's jobs): REALM and the GRU regressor, every seed."""
+    return [(common.realm_checkpoint, (work, train, scale, s), {}) for s in scale.seeds] + \
+        [(common.baseline_checkpoint, (work, train, scale, "sequence_regressor", s), {}) for s in scale.seeds]
+
+
 def run_method(work, train, data, scale, method) -> dict:
     """Per split: the per-seed reports and their mean / std."""
     out = {}
@@ -48,6 +54,7 @@ def run_method(work, train, data, scale, method) -> dict:
 def main() -> None:
     run = common.start(__doc__)
     args, scale, results, timer, train, data = run.args, run.scale, run.results, run.timer, run.train, run.data
+    common.train(jobs(args.work, train, scale), args.workers)
     methods = {m: run_method(args.work, train, data, scale, m) for m in METHODS}
     rows = []
     for split in SPLITS:

@@ -142,7 +142,8 @@ class Variant(nn.Module):
         if self.name.startswith("realm"):
             return self.coarse.step(self.coarse.speaker(audio), history)[0]
         if self.name in MEMORY_HEADS:
-            return last + self.head(self.coarse.fusion(self.coarse.encode_history(history), self.coarse.speaker(audio))[0])
+            fused = self.coarse.fusion(self.coarse.encode_history(history), self.coarse.speaker(audio))[0]
+            return last + self.head(fused)
         if self.name == "mlp":
             padded = torch.cat([audio.new_zeros(audio.shape[0], 12, audio.shape[2]), audio], 1)
             frames = torch.stack([padded[:, i:i + 8].flatten(1) for i in range(W)], 1)
@@ -191,7 +192,8 @@ def run(name: str, data, steps: int, batch: int = 64, seed: int = 0, alibi_slope
         rise = [sign * (x[e, ch] - x[p - 1, ch]) for x in (out, truth)]
         rises.setdefault(kind, []).append(rise)
     return {"variant": name, "alibi_slopes": list(net.coarse.cfg.alibi_slopes), "reconstruction": reconstruction,
-            "reconstruction_weight": reconstruction_weight, "steps": steps, "seconds": round(time.perf_counter() - start, 1),
+            "reconstruction_weight": reconstruction_weight, "steps": steps,
+            "seconds": round(time.perf_counter() - start, 1),
             "final_loss": loss.item(), "rise": {k: {"windows": len(v), "predicted": float(np.mean([a for a, _ in v])),
                                                     "true": float(np.mean([b for _, b in v]))}
                                                 for k, v in sorted(rises.items())}}

@@ -70,7 +70,8 @@ def train_and_evaluate(windows: int, steps: int, seed: int = 0) -> dict:
     truth = target[..., 2].numpy()
     per_window = [float(np.corrcoef(pred[:, k * W:(k + 1) * W].ravel(), truth[:, k * W:(k + 1) * W].ravel())[0, 1])
                   for k in range(windows)]
-    return {"windows": windows, "steps": steps, "pose_correlation": float(np.corrcoef(pred.ravel(), truth.ravel())[0, 1]),
+    return {"windows": windows, "steps": steps,
+            "pose_correlation": float(np.corrcoef(pred.ravel(), truth.ravel())[0, 1]),
             "pose_correlation_per_window": per_window,
             "l1_pose": float(np.abs(pred - truth).mean()), "l1_pose_of_zero": float(np.abs(truth).mean())}
 

@@ -90,7 +90,8 @@ def main() -> None:
             "The paper's user study (MOS by 25 people on the physical Ameca) has no counterpart here; this "
             "table measures physical plausibility on the twin instead."]
     common.write_results(results, "twin_plausibility", "Twin plausibility: every method through grounding and the twin",
-                         scale, timer.seconds, "\n".join(body), {"train_data": str(train), "data": str(data), "split": SPLIT, "methods": table})
+                         scale, timer.seconds, "\n".join(body),
+                         {"train_data": str(train), "data": str(data), "split": SPLIT, "methods": table})
 
 
 if __name__ == "__main__":

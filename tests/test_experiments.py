@@ -137,3 +137,22 @@ def test_react_table(work):
             assert table[name]["expression"]["frdiv"] == 0
         assert table["realm"]["expression"]["frdiv"] > 0 and finite(table["realm"]["expression"]["frdist"])
     assert "benchmark listener (fresh draws) | test" in md and "appropriate set (its own) | ood" in md
+
+
+def test_train_models_fills_the_cache_in_worker_processes(tmp_path):
+    """train_models.py with --workers 2: every model the suite needs lands in the cache; a rerun trains none."""
+    argv, path = sys.argv, list(sys.path)
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        import common
+        import train_models
+
+        for expected in (None, 0):
+            sys.argv = [str(EXPERIMENTS / "train_models.py"), "--quick", "--work", str(tmp_path), "--workers", "2"]
+            common.TRAINED.clear()
+            train_models.main()
+            assert len(common.TRAINED) == (len(train_models.jobs(tmp_path, common.QUICK)) if expected is None else 0)
+        realm_jobs = [j for j in train_models.jobs(tmp_path, common.QUICK) if j[0] is not common.baseline_checkpoint]
+        assert len(list((tmp_path / "models").glob("realm_*.pt"))) == len(realm_jobs) == 37
+    finally:
+        sys.argv, sys.path[:] = argv, path
