@@ -3,8 +3,9 @@ nearest-neighbour retrieval by audio, speaker mirror, and a deterministic GRU se
 
 Each implements policies.base.Policy (registered by name, so `realm-sim generate` runs it like REALM):
 fitted on the training clips, it generates a clip from its speaker features (the mirror: the speaker's
-motion) and the listener history, and is saved to one torch file read with weights_only=True. None
-sees the listener's ground truth beyond the history it is given.
+motion) and the listener history, and is saved to one torch file read with weights_only=True. Like
+REALM, a fitted baseline has `fps` and `preset`: those of the data it was fitted on. None sees the
+listener's ground truth beyond the history it is given.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from torch import nn
 
 from policies import register_policy
 from policies.base import Policy
+from policies.realm.model import PRESET_DIMS
 from realm_sim.atomic import atomic_path
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
@@ -43,6 +45,15 @@ def _training_clips(dataset) -> list:
     if not clips:
         raise InputError("no training clips to fit a baseline on")
     return clips
+
+
+def _preset_of(audio_dim: int, expression_dim: int, pose_dim: int, what: str) -> str:
+    """The preset whose (audio, expression, pose) dimensions these are; InputError naming `what` otherwise."""
+    for preset, dims in PRESET_DIMS.items():
+        if dims == (audio_dim, expression_dim, pose_dim):
+            return preset
+    raise InputError(f"{what}: audio {audio_dim}, expression {expression_dim} and pose {pose_dim} dimensions "
+                     f"are no preset's ({', '.join(PRESET_DIMS)})")
 
 
 class Baseline(Policy):
@@ -68,14 +79,30 @@ class Baseline(Policy):
     def label(self) -> str:
         return BASELINE_LABELS[self.name]
 
+    @property
+    def fps(self) -> float:
+        """The frame rate of the training data, the only one it generates at."""
+        return float(self._fitted()["fps"])
+
+    @property
+    def preset(self) -> str:
+        """The preset of the training data ("robot", "vico", "l2l")."""
+        return self._fitted()["preset"]
+
+    def _fitted(self) -> dict:
+        if not self.meta:
+            raise InputError(f"{self.name}: not fitted")
+        return self.meta
+
     def fit(self, dataset, seed: int = 0) -> "Baseline":
         clips = _training_clips(dataset)
         first = clips[0].listener_motion
         frames = np.concatenate([_motion_array(c.listener_motion) for c in clips])
         self.state["envelope_min"], self.state["envelope_max"] = frames.min(axis=0), frames.max(axis=0)
-        self.meta = {"names": list(first.names), "expression_dim": int(first.expression.shape[1]),
-                     "pose_dim": int(first.pose.shape[1]), "fps": float(first.fps),
-                     "audio_dim": int(clips[0].speaker_features.shape[1]), "seed": int(seed)}
+        dims = (int(clips[0].speaker_features.shape[1]), int(first.expression.shape[1]), int(first.pose.shape[1]))
+        preset = getattr(dataset, "preset", None) or _preset_of(*dims, "training clips")
+        self.meta = {"names": list(first.names), "expression_dim": dims[1], "pose_dim": dims[2],
+                     "fps": float(first.fps), "audio_dim": dims[0], "preset": preset, "seed": int(seed)}
         self._fit(clips, frames, seed)
         return self
 
@@ -85,9 +112,7 @@ class Baseline(Policy):
     def generate(self, speaker_features: np.ndarray, fps: float | None = None, history: FaceMotion | None = None,
                  seed: int = 0, speaker_motion: FaceMotion | None = None) -> FaceMotion:
         """T listener frames (T = rows of speaker_features) at the training frame rate."""
-        if not self.meta:
-            raise InputError(f"{self.name}: not fitted")
-        m = self.meta
+        m = self._fitted()
         a = np.asarray(speaker_features, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != m["audio_dim"] or len(a) == 0:
             raise InputError(f"{self.name}: speaker features must be T x {m['audio_dim']}, got {a.shape}")
@@ -127,7 +152,10 @@ class Baseline(Policy):
         if kind not in BASELINES:
             raise InputError(f"{path}: not one of our baselines (policy {kind!r})")
         policy = BASELINES[kind](**data["config"])
-        policy.meta = data["meta"]
+        meta = data["meta"]
+        if "preset" not in meta:  # saved before baselines kept their preset: the one of its dimensions
+            meta["preset"] = _preset_of(meta["audio_dim"], meta["expression_dim"], meta["pose_dim"], str(path))
+        policy.meta = meta
         policy.state = {k: v.numpy() for k, v in data["state"].items()}
         return policy
 

@@ -71,14 +71,13 @@ def generate(audio: PathLike | np.ndarray, policy: Policy | PathLike | None = No
 
     policy = _policy(policy)
     samples, rate_hz = _audio(audio, sample_rate_hz)
-    fps = getattr(policy, "fps", constants.DEFAULT_FPS)
-    features = audio_features(samples, rate_hz, fps)
-    if getattr(policy, "preset", "robot") != "robot":
+    if policy.preset != "robot":
         raise InputError(f"{_name(policy)}: generating from audio needs a robot-preset policy (log-mel features); "
                          f"this one is {policy.preset}")
+    features = audio_features(samples, rate_hz, policy.fps)
     _check_preset(policy, "robot", len(constants.ARKIT_BLENDSHAPES), len(constants.HEAD_AXES), features.shape[1])
     with torch_threads(threads):
-        return policy.generate(features, fps, history=history, seed=seed)
+        return policy.generate(features, policy.fps, history=history, seed=seed)
 
 
 def generate_split(data: PathLike | ListenerDataset, policy: Policy | PathLike | None = None, *,
@@ -160,20 +159,23 @@ def run_twin(commands: Grounded, out: PathLike | None = None, *, motion: FaceMot
 
 
 def render_video(commands: Grounded, out: PathLike, *, audio: PathLike | np.ndarray | None = None,
-                 sample_rate_hz: int | None = None, spec: ChannelSpec | PathLike | None = None, face: str = "skin",
-                 camera: str = "front", size: tuple[int, int] = FACE_SIZE, overwrite: bool = False,
+                 sample_rate_hz: int | None = None, motion: FaceMotion | None = None,
+                 spec: ChannelSpec | PathLike | None = None, face: str = "skin", camera: str = "front",
+                 size: tuple[int, int] = FACE_SIZE, strip: bool = False, overwrite: bool = False,
                  progress: bool = False) -> Path:
     """Render the twin driven by `commands` to an H.264 MP4 at `out`: one frame per motion frame at the
-    commands' fps, `size` (width, height) pixels from the scene camera `camera`, with `audio` (a file or
-    samples with `sample_rate_hz`, cut or padded with silence to the video's length) as its track.
+    commands' fps, the face `size` (width, height) pixels from the scene camera `camera`, with `audio` (a
+    file or samples with `sample_rate_hz`, cut or padded with silence to the video's length) as its track.
 
-    The twin is run again on the commands (the simulation is deterministic: the frames show the run
-    `run_twin` logged). Returns `out`.
+    With `strip`, the video is the one `realm-sim demo` and `play --video` make: the face over the signal
+    strip (half its height: the audio waveform, the gate of `motion` when given, key channels commanded vs
+    achieved). The twin is run again on the commands (the simulation is deterministic: the frames show the
+    run `run_twin` logged). Returns `out`.
     """
     import tempfile
 
-    from realm_sim.apps.demo import write_audio_track
-    from realm_sim.twin.render import FaceRenderer, VideoWriter
+    from realm_sim.apps.demo import RunRender
+    from realm_sim.twin.render import FaceRenderer
     from realm_sim.twin.sim import simulate
     from realm_sim.util import check_writable
 
@@ -181,15 +183,18 @@ def render_video(commands: Grounded, out: PathLike, *, audio: PathLike | np.ndar
     check_writable(out, overwrite, "video")
     spec = _spec(spec)
     track_audio = _audio(audio, sample_rate_hz) if audio is not None else None
-    twin = _twin(commands, spec, face)
     frames = commands.saturated.shape[0]
+    if motion is not None and motion.frames != frames:
+        raise InputError(f"motion: {motion.frames} frames, but the commands have {frames}")
+    twin = _twin(commands, spec, face)
     with (tempfile.TemporaryDirectory(prefix="realm_sim_track_") as scratch,
-          FaceRenderer(twin, camera, *size) as renderer):
-        track = (write_audio_track(Path(scratch) / "track.wav", *track_audio, frames, commands.fps)
-                 if track_audio is not None else None)
-        with VideoWriter(out, commands.fps, *size, audio=track) as writer:
-            simulate(twin, commands.command, ticks_per_frame=commands.ticks_per_frame, progress=progress,
-                     on_frame=lambda k: writer.write(renderer.render()))
+          FaceRenderer(twin, camera, *size) as renderer,
+          RunRender(Path(scratch), renderer, fps=commands.fps, frames=frames,
+                    command=commands.command, rate_hz=commands.rate_hz, strip=strip, audio=track_audio,
+                    gate=None if motion is None else motion.gate, video_path=out) as render):
+        simulate(twin, commands.command, ticks_per_frame=commands.ticks_per_frame, progress=progress,
+                 on_frame=render.frame)
+        render.finish()
     return out
 
 

@@ -115,6 +115,23 @@ def test_bad_input_is_one_line_naming_the_argument(example, tmp_path):
         assert "\n" not in str(err.value)
 
 
+def test_render_video_with_the_strip_is_the_cli_video(example, tmp_path):
+    """strip=True: the face over the demo's strip (half its height), the audio track; the gate of `motion`."""
+    from realm_sim.apps.demo import strip_height
+
+    ns, folder, _ = example
+    out = realm_sim.render_video(ns["grounded"], tmp_path / "strip.mp4", audio=folder / "speech.wav",
+                                 motion=ns["motion"], size=(160, 120), strip=True)
+    meta, video = read_video(out)
+    assert video.shape == (ns["motion"].frames, 120 + strip_height(120), 160, 3) and meta["fps"] == FPS
+    assert len([s for s in video_streams(out) if "Audio:" in s]) == 1
+    with pytest.raises(InputError, match="motion: 10 frames"):
+        realm_sim.render_video(ns["grounded"], tmp_path / "x.mp4", motion=listener(10), strip=True)
+    with pytest.raises(InputError, match="face 'clay': no such face"):
+        realm_sim.render_video(ns["grounded"], tmp_path / "x.mp4", face="clay")
+    assert not (tmp_path / "x.mp4").exists()
+
+
 def test_import_is_light_and_exports_resolve():
     """`import realm_sim` and looking its API up import neither torch, mujoco nor the policies."""
     code = ("import sys, realm_sim\n"

@@ -1,9 +1,11 @@
 """Our four baselines: fitting, generation contract (T frames, seed frame first), save/load, determinism."""
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 from policies import baselines, load_policy, policy_names
 from realm_sim.errors import InputError
@@ -117,3 +119,40 @@ def test_bad_input(tmp_path, clips):
         fitted.generate(np.zeros((10, 5)), FPS)
     with pytest.raises(InputError, match="fps"):
         fitted.generate(clips[0].speaker_features, 25.0)
+
+
+def test_fps_and_preset_come_from_the_training_data_and_are_saved(clips, tmp_path):
+    """fps and preset: the data set's (a list of clips: the preset of its dimensions), saved and loaded; a
+    file saved before baselines kept their preset loads with the one of its dimensions."""
+    with pytest.raises(InputError, match="not fitted"):
+        baselines.MeanListener().fps  # noqa: B018
+    policy = baselines.MeanListener().fit(clips[:2])
+    assert (policy.fps, policy.preset) == (FPS, "robot")
+    policy.save(tmp_path / "p.pt")
+    again = load_policy(tmp_path / "p.pt")
+    assert (again.fps, again.preset) == (FPS, "robot")
+    data = torch.load(tmp_path / "p.pt", weights_only=True)
+    del data["meta"]["preset"]
+    torch.save(data, tmp_path / "old.pt")
+    assert load_policy(tmp_path / "old.pt").preset == "robot"
+    dataset = SimpleNamespace(preset="vico", clips=lambda split: clips[:2])  # the data set's word wins
+    assert baselines.MeanListener().fit(dataset).preset == "vico"
+    odd = FakeClip("odd", clips[0].speaker_features[:, :10], clips[0].speaker_motion, clips[0].listener_motion)
+    with pytest.raises(InputError, match="no preset's"):
+        baselines.MeanListener().fit([odd])
+
+
+def test_a_baseline_drives_generate_and_the_demo_check_by_its_fps_and_preset(clips, tmp_path):
+    """`realm_sim.generate` takes a fitted baseline at its fps; the demo's check refuses one of another preset."""
+    from realm_sim import api
+    from realm_sim.apps.demo import load_policy_for_robot
+
+    samples = np.random.default_rng(0).normal(scale=0.1, size=32000).astype(np.float32)
+    motion = api.generate(samples, baselines.MeanListener().fit(clips[:2]), sample_rate_hz=16000)
+    assert motion.frames == 60 and motion.fps == FPS
+    vico = baselines.MeanListener().fit(SimpleNamespace(preset="vico", clips=lambda split: clips[:2]))
+    with pytest.raises(InputError, match="robot-preset policy"):
+        api.generate(samples, vico, sample_rate_hz=16000)
+    vico.save(tmp_path / "vico.pt")
+    with pytest.raises(InputError, match="preset vico"):
+        load_policy_for_robot(tmp_path / "vico.pt")

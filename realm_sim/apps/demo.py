@@ -42,7 +42,7 @@ PANEL_SIZE = (320, 320)  # one panel of a side-by-side render
 def face_scene(face: str) -> Path:
     """The scene file of a face variant ("skin", "primitive"); InputError naming the choices otherwise."""
     if face not in constants.FACE_SCENES:
-        raise InputError(f"--face {face}: no such face (faces: {', '.join(constants.FACE_SCENES)})")
+        raise InputError(f"face '{face}': no such face (faces: {', '.join(constants.FACE_SCENES)})")
     return constants.FACE_SCENES[face]
 
 
@@ -87,7 +87,7 @@ def load_policy_for_robot(checkpoint: str | os.PathLike | None):
     policy = load_policy(path)
     if hasattr(policy, "check_preset"):
         policy.check_preset("robot", len(constants.ARKIT_BLENDSHAPES), len(constants.HEAD_AXES), FEATURE_DIM)
-    elif getattr(policy, "preset", "robot") != "robot":
+    elif policy.preset != "robot":
         raise InputError(f"{path}: policy is for preset {policy.preset}; the twin needs the robot preset")
     return policy
 
@@ -129,14 +129,16 @@ def strip_height(face_height: int) -> int:
 
 class RunRender:
     """A run's frames, rendered by `renderer` as its twin plays (`frame` is simulate's on_frame): with
-    `video`, video.mp4 of the face over the strip (with `strip`: the `audio` (samples, rate) waveform, the
-    `gate`, the key channels of `command`, ticks x C at `rate_hz`) and the audio track, its middle frame kept
-    for still.png (with `still`); with `rerun`, recording.rrd. `finish` encodes the video; leaving the
-    block before that discards it."""
+    `video`, video.mp4 (or `video_path`) of the face over the strip (with `strip`: the `audio` (samples,
+    rate) waveform, the `gate`, the key channels of `command`, ticks x C at `rate_hz`) and the audio track,
+    its middle frame kept for still.png (with `still`); with `rerun`, recording.rrd. The audio track is
+    written to `folder` while the video encodes. `finish` encodes the video; leaving the block before that
+    discards it."""
 
     def __init__(self, folder: Path, renderer, *, fps: float, frames: int, command: np.ndarray, rate_hz: float,
                  video: bool = True, rerun: bool = False, strip: bool = True,
-                 audio: tuple[np.ndarray, int] | None = None, gate: np.ndarray | None = None, still: bool = False):
+                 audio: tuple[np.ndarray, int] | None = None, gate: np.ndarray | None = None, still: bool = False,
+                 video_path: Path | None = None):
         from realm_sim.twin.recording import RunRecording
         from realm_sim.twin.render import VideoWriter
         from realm_sim.twin.strip import Strip
@@ -156,7 +158,8 @@ class RunRender:
                 if audio is not None:
                     self.track = write_audio_track(self.folder / ".audio_track.wav", *audio, frames, fps)
                 height = renderer.height + (self.strip.height if self.strip is not None else 0)
-                self.writer = VideoWriter(self.folder / VIDEO_FILE, fps, renderer.width, height, audio=self.track)
+                path = self.folder / VIDEO_FILE if video_path is None else video_path
+                self.writer = VideoWriter(path, fps, renderer.width, height, audio=self.track)
         except BaseException:
             self.__exit__()
             raise
@@ -261,7 +264,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
         twin = Twin(spec, scene)
         check_view(twin, camera, *size)
         fps = spec.timing.fps
-        if abs(getattr(policy, "fps", fps) - fps) > 1e-6:
+        if abs(policy.fps - fps) > 1e-6:
             raise InputError(f"checkpoint runs at {policy.fps} fps but {spec.path or 'the spec'} has fps {fps}")
 
     # Resources close (and a partial video is discarded) before the folder is renamed or removed.
