@@ -21,9 +21,11 @@ class Policy:
     """
 
     name: str = ""
+    fps: float  # frame rate of the motion it makes (set by `fit` or `load`)
+    preset: str  # "robot" or "vico": the motion's channels (set by `fit` or `load`)
 
     def fit(self, dataset) -> None:
-        """Learn from `dataset.clips("train")` (a `realm_sim.datasets.ListenerDataset`)."""
+        """Learn from `dataset.clips("train")` (a `realm_sim.data.datasets.ListenerDataset`)."""
         raise NotImplementedError
 
     def generate(self, speaker_features: np.ndarray, fps: float, history: FaceMotion | None = None,

@@ -1,4 +1,4 @@
-"""Shared detectors (reference/metrics.md): eye openness, blinks, reaction onsets, gate analyses, speech cues.
+"""Shared detectors (docs/evaluation.md): eye openness, blinks, reaction onsets, gate analyses, speech cues.
 
 One implementation serves the data generator's checks, the evaluation and the tuning. Frame
 conventions: velocity at frame k is the norm of m[k] - m[k-1] (0 at k = 0); times are k / fps.

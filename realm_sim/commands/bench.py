@@ -73,6 +73,7 @@ def machine() -> dict:
     from realm_sim.twin import gl
 
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    gl.choose_backend()  # the backend the render rows will use, chosen now rather than at the first renderer
     return {"cpu": cpu_model(), "cores": cpu_count(), "gpu": gpu, "gl": gl.backend(), "torch": torch.__version__,
             "python": platform.python_version(), "load_average_start": _load()}
 

@@ -25,11 +25,13 @@ import numpy as np
 from realm_sim import constants
 from realm_sim.apps.demo import RECORDING_FILE, VIDEO_FILE
 from realm_sim.atomic import load_npz, output_folder
+from realm_sim.commands._types import add_face_argument
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
 from realm_sim.spec import load_spec
 from realm_sim.twin import runlog
 from realm_sim.util import parse_size
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=Path,
@@ -48,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--llf-head-unit", choices=("rad", "deg"), default="rad",
                         help="unit of a Live Link Face CSV's head angles (default: rad)")
     parser.add_argument("--camera", default="front", help="scene camera to render (default: front)")
+    add_face_argument(parser)
     parser.add_argument("--size", default="640x480", help="face frame size WxH (default: 640x480)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
 
@@ -60,7 +63,7 @@ def is_command_file(path: Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from realm_sim.apps.demo import RunRender, Stages, simulate_run
+    from realm_sim.apps.demo import RunRender, Stages, face_scene, simulate_run
     from realm_sim.twin import Twin
     from realm_sim.twin.render import FaceRenderer, check_view
     from realm_sim.twin.sim import SimulationError
@@ -72,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         with output_folder(args.out, overwrite=args.overwrite, inputs=inputs) as folder, ExitStack() as resources:
             with stages.time("load", bar=False):  # no bar: an input error stays one line
                 spec, size, audio, stream, rules = _read_inputs(args)
-                twin = Twin(spec)
+                twin = Twin(spec, face_scene(args.face))
                 check_view(twin, args.camera, *size)
             if isinstance(stream, FaceMotion):
                 with stages.time("ground"):

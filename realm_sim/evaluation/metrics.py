@@ -1,4 +1,4 @@
-"""The paper's motion metrics (L1, FD, FID_fm, FID_Δfm, rPCC, var), per block, as reference/metrics.md defines them.
+"""The paper's motion metrics (L1, FD, FID_fm, FID_Δfm, rPCC, var), per block (docs/evaluation.md).
 
 Every function takes lists of sequences (each T_i x d, one block: expression or pose). Values are raw;
 tables scale L1, FID_Δfm and pose FD by 100 (`TABLE_SCALE`), and say so.

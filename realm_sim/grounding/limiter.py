@@ -27,7 +27,7 @@ Ruckig's free edition ignores position limits, so the limiter keeps the command 
   1. targets are clamped; velocity and acceleration are zeroed where the clamp acted or where they
      point out of the range at a bound;
   2. near a bound, a target whose one-frame coast plus a jerk-limited stop would leave the range
-     loses its acceleration and has its velocity capped (`safe_state`);
+     loses its acceleration and has its velocity capped (`Limiter.safe_state`);
   3. each frame's commands, and the stop that the frame's final state still needs, are checked; a
      channel that would leave the range (momentum carrying it past a target near a bound) has the
      frame re-run from its start, told to stop short of its target (Ruckig's own `position_extrema`

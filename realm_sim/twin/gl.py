@@ -1,8 +1,8 @@
 """The OpenGL backend that MuJoCo renders with, chosen explicitly before the first GL context.
 
 MuJoCo reads MUJOCO_GL when `mujoco` is first imported, and PyOpenGL fixes its platform on its own
-first import. `choose_backend()` is called by the renderer before it opens a context (and by the CLI
-before anything imports mujoco): a user's MUJOCO_GL is respected; otherwise EGL is used (a GPU when
+first import. `choose_backend()` is called by the renderer before it opens a context (and by `realm-sim
+bench` before it records the backend): a user's MUJOCO_GL is respected; otherwise EGL is used (a GPU when
 present, Mesa's software rasteriser otherwise), and OSMesa when no EGL display starts.
 """
 
