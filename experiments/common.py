@@ -136,6 +136,7 @@ def save_figure(fig, path: Path) -> None:
 
 
 def setup(args) -> tuple[Scale, Path]:
+    args.work = args.work.resolve()  # the cache keys name the benchmarks by their absolute paths
     scale = QUICK if args.quick else FULL
     results = args.results or (args.work / "quick_results" if args.quick else RESULTS_DIR)
     results.mkdir(parents=True, exist_ok=True)
