@@ -29,7 +29,7 @@ def plot(gate: np.ndarray, onsets: np.ndarray, velocity: np.ndarray, fps: float,
     ax2.plot(t, velocity, color="0.6", linewidth=0.8, label="GT listener velocity")
     for k in onsets:
         ax.axvline(k / fps, color="C3", alpha=0.5, linewidth=0.8)
-    ax.plot([], [], color="C3", label="GT reaction onsets")
+    ax.plot([], [], color="C3", label="cue onsets")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("gate")
     ax2.set_ylabel("velocity")
@@ -59,6 +59,16 @@ def main() -> None:
                          f"{common.fmt(a['chance_mean_abs_offset_frames'], 2)} | {common.fmt(a['p_chance'], 3)} | "
                          f"{common.fmt(d['mean_difference'], 5)} | {common.fmt(d['p_ttest'], 4)} | "
                          f"{common.fmt(d['p_wilcoxon'], 4)} |")
+        a = r["gate"]["cues"]
+        lines.append(f"| {seed} | the truth's cue onsets | {a['onsets']} | "
+                     f"{common.fmt(a['peaks_per_100_frames'], 2)} | "
+                     f"{common.fmt(a['median_offset_frames'], 2)} | {common.fmt(a['mean_offset_frames'], 2)} | "
+                     f"{common.fmt(a['mean_abs_offset_frames'], 2)} | "
+                     f"{common.fmt(a['chance_mean_abs_offset_frames'], 2)} | {common.fmt(a['p_chance'], 3)} "
+                     "| – | – | – |")
+    verdict = "; ".join(f"seed {seed}: mean |offset| {common.fmt(r['gate']['cues']['mean_abs_offset_frames'], 2)} "
+                        f"frames against chance {common.fmt(r['gate']['cues']['chance_mean_abs_offset_frames'], 2)}, "
+                        f"p = {common.fmt(r['gate']['cues']['p_chance'], 3)}" for seed, r in per_seed.items())
     # Figure: the first test clip of seed 0.
     from realm_sim.data.datasets import open_dataset
 
@@ -67,11 +77,15 @@ def main() -> None:
     motion = load_motion_npz(f"{first['pred']}/{SPLIT}/{clip.clip_id}.npz")
     figure = results / "gate_trace.png"
     block = clip.listener_motion.expression
-    plot(motion.gate, detectors.reaction_onsets(block), detectors.motion_velocity(block), clip.fps,
-         f"REALM gate on {clip.clip_id} ({SPLIT}), onsets from GT expression velocity", figure)
+    cues = np.array([c["frame"] for c in clip.truth["cues"]], np.int64)
+    plot(motion.gate, cues, detectors.motion_velocity(block), clip.fps,
+         f"REALM gate on {clip.clip_id} ({SPLIT}) and the truth's cue onsets", figure)
     body = [f"## This project: REALM on the {SPLIT} split of the synthetic benchmark", "",
-            "Offsets in frames (peak − onset; 1 frame = 33.3 ms). Onsets: GT listener velocity (norm of the "
-            "frame difference over the block) crossing mean + 0.5 std upward.", "", *lines, "",
+            "Offsets in frames (peak − onset; 1 frame = 33.3 ms). Onsets: the benchmark's known cue onsets (pauses, "
+            "emphases, laughter: `truth.json`), and GT listener velocity (norm of the frame difference over the "
+            "block) crossing mean + 0.5 std upward. p: the share of 200 circular shifts of each clip's gate whose "
+            "mean |offset| is at most the real one.", "",
+            f"**Gate peaks against the truth's cue onsets: {verdict}.**", "", *lines, "",
             f"Figure: `{figure.name}`.", "",
             "## The paper (ViCo D_test) — for reference, not comparable", "",
             "515 reactions, mean offset −0.50 frames, median 0.00 frames; top − bottom decile ΔV 0.0051, "

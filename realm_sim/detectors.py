@@ -128,17 +128,20 @@ def nearest_peak_offsets(onsets: np.ndarray, peaks: np.ndarray) -> np.ndarray:
 
 
 def onset_alignment(motion_blocks: list[np.ndarray], gates: list[np.ndarray], n_shifts: int = 200,
-                    seed: int = 0) -> dict:
-    """Offsets from velocity onsets to the nearest gate peak, with a circular-shift chance baseline.
+                    seed: int = 0, onsets: list[np.ndarray] | None = None) -> dict:
+    """Offsets from onsets to the nearest gate peak, with a circular-shift chance baseline.
 
-    Per clip, onsets come from the motion block (`reaction_onsets`) and peaks from the gate. The
-    chance baseline repeats the analysis `n_shifts` times with each clip's gate circularly shifted
-    by a random amount; `p_chance` is the share of shifts whose mean |offset| is at most the real one.
+    Per clip, onsets are `onsets` when given (e.g. a benchmark's known cue frames), else the motion
+    block's velocity onsets (`reaction_onsets`), and peaks come from the gate. The chance baseline
+    repeats the analysis `n_shifts` times with each clip's gate circularly shifted by a random amount;
+    `p_chance` is the share of shifts whose mean |offset| is at most the real one.
     """
-    if len(motion_blocks) != len(gates):
-        raise InputError(f"{len(motion_blocks)} motion blocks but {len(gates)} gate sequences")
+    if len(motion_blocks) != len(gates) or (onsets is not None and len(onsets) != len(gates)):
+        raise InputError(f"{len(motion_blocks)} motion blocks, {len(gates)} gate sequences"
+                         + ("" if onsets is None else f" and {len(onsets)} onset lists"))
     rng = np.random.default_rng(seed)
-    onsets = [reaction_onsets(m) for m in motion_blocks]
+    onsets = [reaction_onsets(m) for m in motion_blocks] if onsets is None else \
+        [np.asarray(o, dtype=np.int64) for o in onsets]
     gates = [np.asarray(g, dtype=np.float64) for g in gates]
     for i, (m, g) in enumerate(zip(motion_blocks, gates)):
         if len(g) != len(m):

@@ -80,6 +80,9 @@ def test_gate_analysis(work):
     for seed in data["seeds"].values():
         a = seed["gate"]["expression"]["onset_alignment"]
         assert a["onsets"] > 0 and finite(a["chance_mean_abs_offset_frames"]) and 0 <= a["p_chance"] <= 1
+        cues = seed["gate"]["cues"]  # against the benchmark's known cue onsets
+        assert cues["onsets"] > 0 and 0 <= cues["p_chance"] <= 1
+    assert "Gate peaks against the truth's cue onsets: seed 0:" in md
     assert (work / "quick_results" / "gate_trace.png").stat().st_size > 0
 
 

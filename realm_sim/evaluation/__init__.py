@@ -233,13 +233,18 @@ def blink_errors(pred: dict, gt: dict) -> dict:
 
 
 def gate_report(paired: PairedSet, n_shifts: int = 200, seed: int = 0) -> dict:
-    """Per block of the ground-truth listener: gate-peak alignment to onsets (with chance baseline), decile velocity."""
+    """Per block of the ground-truth listener: gate-peak alignment to its velocity onsets (with chance
+    baseline) and decile velocity; with a benchmark's truth, `cues`: the alignment to the known cue onsets."""
     gates = [m.gate for m in paired.pred]
     out = {}
     for block in metrics.BLOCKS:
         motion = [getattr(m, block) for m in paired.gt]
         out[block] = {"onset_alignment": detectors.onset_alignment(motion, gates, n_shifts=n_shifts, seed=seed),
                       "decile_velocity": detectors.decile_velocity(motion, gates)}
+    if paired.truths is not None:
+        cues = [[c["frame"] for c in truth["cues"]] for truth in paired.truths]
+        out["cues"] = detectors.onset_alignment([m.expression for m in paired.gt], gates, n_shifts=n_shifts,
+                                                seed=seed, onsets=cues)
     return out
 
 
@@ -338,13 +343,20 @@ def format_report(report: dict, label: str = "prediction") -> str:
         for block in metrics.BLOCKS:
             if r[block].get("frsyn_skipped"):
                 text.append(f"{block} FRSyn: {r[block]['frsyn_skipped']} samples constant, left out")
-    for block, g in (report.get("gate") or {}).items():
-        a, d = g["onset_alignment"], g["decile_velocity"]
-        text.append(f"gate vs GT {block} onsets: {a['onsets']} onsets, median offset {_fmt(a['median_offset_frames'])} "
-                    f"frames, mean {_fmt(a['mean_offset_frames'])}, mean |offset| {_fmt(a['mean_abs_offset_frames'])} "
-                    f"(chance {_fmt(a['chance_mean_abs_offset_frames'])}, p {_fmt(a['p_chance'])}); "
-                    f"top−bottom decile velocity {_fmt(d['mean_difference'], 5)} (paired t p {_fmt(d['p_ttest'], 4)})")
+    gate = report.get("gate") or {}
+    for block in (b for b in metrics.BLOCKS if b in gate):
+        a, d = gate[block]["onset_alignment"], gate[block]["decile_velocity"]
+        text.append(f"gate vs GT {block} onsets: {_alignment(a)}; top−bottom decile velocity "
+                    f"{_fmt(d['mean_difference'], 5)} (paired t p {_fmt(d['p_ttest'], 4)})")
+    if "cues" in gate:
+        text.append(f"gate vs the truth's cue onsets: {_alignment(gate['cues'])}")
     return "\n".join(text)
+
+
+def _alignment(a: dict) -> str:
+    return (f"{a['onsets']} onsets, median offset {_fmt(a['median_offset_frames'])} frames, mean "
+            f"{_fmt(a['mean_offset_frames'])}, mean |offset| {_fmt(a['mean_abs_offset_frames'])} (chance "
+            f"{_fmt(a['chance_mean_abs_offset_frames'])}, p {_fmt(a['p_chance'])})")
 
 
 def _fmt(x: float | None, digits: int = 2) -> str:
