@@ -18,7 +18,7 @@ import shlex
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +49,7 @@ class Scale:
 
     name: str
     clips: int  # of each training benchmark (the speech speaker, seed 0); about 70% are its train split
-    eval_clips: int  # of each evaluation benchmark (seed 1): its test and ood splits are scored
+    eval_clips: int  # of each evaluation benchmark (seed eval_seed): its test and ood splits are scored
     duration_s: tuple[float, float]
     realm_train: dict  # policies.realm.train.TrainConfig fields (model: RealmConfig overrides)
     regressor: dict  # policies.baselines.RegressorConfig fields
@@ -57,6 +57,7 @@ class Scale:
     render_seconds: float  # per clip, of rendered frames in the blink analysis
     render_size: tuple[int, int]
     note: str = ""
+    eval_seed: int = 1  # seed of the evaluation benchmarks (--eval-seed)
 
     def describe(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
@@ -82,8 +83,8 @@ FULL = Scale(
     seeds=(0, 1), render_seconds=15.0, render_size=(96, 72),
     note="the speech benchmark: each model trains on the train split of 64 clips of 20-40 s (seed 0) and is "
          "scored, every clip from the neutral face, on the test and ood splits of 80 clips never trained on "
-         "(seed 1; the ood split's speakers and listeners are held out); REALM at the default checkpoint's "
-         "width with experiments/configs/small_speech.json (12 stage-I + 1 stage-II epochs, one CPU thread, "
+         "(seed 1 unless --eval-seed; the ood split's speakers and listeners are held out); REALM at the default "
+         "checkpoint's width with experiments/configs/small_speech.json (12 stage-I + 1 stage-II epochs, one CPU thread, "
          "about 10 minutes a model) instead of the paper's 120 + 80 epochs on a GPU.")
 
 
@@ -92,6 +93,8 @@ def parser(description: str) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="tiny CI run (seconds); results go to WORK/quick_results")
     p.add_argument("--work", type=Path, default=DEFAULT_WORK, help=f"cache folder (default {DEFAULT_WORK})")
     p.add_argument("--results", type=Path, help="where the table and JSON go (default experiments/results)")
+    p.add_argument("--eval-seed", type=int, default=1,
+                   help="seed of the evaluation benchmarks that are scored (default 1; another draws other clips)")
     p.add_argument("--workers", type=int, default=1,
                    help="models trained at once, each in a process of its own with one torch thread (default 1)")
     return p
@@ -137,7 +140,7 @@ def save_figure(fig, path: Path) -> None:
 
 def setup(args) -> tuple[Scale, Path]:
     args.work = args.work.resolve()  # the cache keys name the benchmarks by their absolute paths
-    scale = QUICK if args.quick else FULL
+    scale = replace(QUICK if args.quick else FULL, eval_seed=args.eval_seed)
     results = args.results or (args.work / "quick_results" if args.quick else RESULTS_DIR)
     results.mkdir(parents=True, exist_ok=True)
     return scale, results
@@ -164,9 +167,9 @@ def _cli(argv: list[str]) -> None:
 # --- data --------------------------------------------------------------------------------------
 
 def benchmark(work: Path, scale: Scale, lag_frames: int = 8, evaluation_set: bool = False) -> Path:
-    """The training benchmark (seed 0) or the evaluation benchmark (seed 1) of this scale and reaction lag,
-    generated once, then reused."""
-    clips, seed = (scale.eval_clips, 1) if evaluation_set else (scale.clips, 0)
+    """The training benchmark (seed 0) or the evaluation benchmark (seed `scale.eval_seed`) of this scale and
+    reaction lag, generated once, then reused."""
+    clips, seed = (scale.eval_clips, scale.eval_seed) if evaluation_set else (scale.clips, 0)
     root = work / "data" / f"synth_c{clips}_d{scale.duration_s[0]:g}-{scale.duration_s[1]:g}_lag{lag_frames}_s{seed}"
     if not (root / "dataset.json").exists():
         _cli(["dataset", "synth", "--out", str(root), "--clips", str(clips), "--seed", str(seed),
