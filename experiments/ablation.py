@@ -78,7 +78,7 @@ def main() -> None:
     mark = lambda b: "✓" if b else "✗"  # noqa: E731
     rows = [([mark(c["gf"]), mark(c["rm"]), mark(c["sa"])], evaluation.table_rows(c["mean"], c["std"]))
             for c in order]
-    rows += [([name, "✓", ""], evaluation.table_rows(c["mean"], c["std"])) for name, c in switched.items()]
+    rows += [([name, "✓", "✓"], evaluation.table_rows(c["mean"], c["std"])) for name, c in switched.items()]
     rows.append((["GT", "", ""], evaluation.table_rows(order[0]["mean"], gt_var=True)))
     reaction_lines = ["| GF | RM | SA | seed | " + " | ".join(common.REACTION_HEADERS) + " |",
                       "|---|---|---|---|" + "---|" * len(common.REACTION_HEADERS)]

@@ -9,7 +9,6 @@ import argparse
 import json
 import os
 import resource
-import shutil
 import subprocess
 import sys
 import time
@@ -24,11 +23,15 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clips", type=int, default=240)
     parser.add_argument("--out", default="/tmp/realm-synth-bench")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     args = parser.parse_args()
-    shutil.rmtree(args.out, ignore_errors=True)
     command = ["realm-sim", "dataset", "synth", "--out", args.out, "--clips", str(args.clips), "--seed", "0"]
+    command += ["--overwrite"] if args.overwrite else []
     start = time.perf_counter()
-    done = subprocess.run(command, check=True, capture_output=True, text=True)
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode != 0:  # e.g. --out exists: the command's own one-line error
+        print(done.stderr.strip().splitlines()[-1], file=sys.stderr)
+        return 2
     generate_s = time.perf_counter() - start
     child = resource.getrusage(resource.RUSAGE_CHILDREN)
     generate_cpu_s = child.ru_utime + child.ru_stime

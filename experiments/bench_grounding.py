@@ -2,7 +2,7 @@
 
 Usage:
     python experiments/bench_grounding.py            # throughput, Ruckig cost, limits table
-    git show 26bc5b7:realm_sim/grounding/limiter.py > /tmp/limiter_base.py
+    git show 26bc5b7:realm_sim/limiter.py > /tmp/limiter_base.py
     python experiments/bench_grounding.py --baseline /tmp/limiter_base.py   # also ground() with that limiter
 """
 

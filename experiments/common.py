@@ -35,8 +35,9 @@ RESULTS_DIR = Path(__file__).resolve().parent / "results"
 DEFAULT_WORK = Path(tempfile.gettempdir()) / "realm-sim-experiments"
 # Models this process trained (name, seconds) and reused from the cache, for the result file's header.
 TRAINED: list[tuple[str, float]] = []
+TRAINED_PATHS: set[Path] = set()  # the checkpoints behind TRAINED (not counted as reused when asked for again)
 REUSED: list[str] = []
-# On this shared 2-core machine two torch threads made small models ~80x slower than one.
+# One torch thread per process: batch-1 inference and small models are fastest so (docs/BENCHMARKS.md).
 torch.set_num_threads(1)
 
 
@@ -84,8 +85,8 @@ FULL = Scale(
     note="the speech benchmark: each model trains on the train split of 64 clips of 20-40 s (seed 0) and is "
          "scored, every clip from the neutral face, on the test and ood splits of 80 clips never trained on "
          "(seed 1 unless --eval-seed; the ood split's speakers and listeners are held out); REALM at the default "
-         "checkpoint's width with experiments/configs/small_speech.json (12 stage-I + 1 stage-II epochs, one CPU thread, "
-         "about 10 minutes a model) instead of the paper's 120 + 80 epochs on a GPU.")
+         "checkpoint's width with experiments/configs/small_speech.json (12 stage-I + 1 stage-II epochs, one CPU "
+         "thread, about 10 minutes a model) instead of the paper's 120 + 80 epochs on a GPU.")
 
 
 def parser(description: str) -> argparse.ArgumentParser:
@@ -141,7 +142,8 @@ def save_figure(fig, path: Path) -> None:
 def setup(args) -> tuple[Scale, Path]:
     args.work = args.work.resolve()  # the cache keys name the benchmarks by their absolute paths
     scale = replace(QUICK if args.quick else FULL, eval_seed=args.eval_seed)
-    results = args.results or (args.work / "quick_results" if args.quick else RESULTS_DIR)
+    default = RESULTS_DIR if args.eval_seed == 1 else RESULTS_DIR / f"eval_seed{args.eval_seed}"
+    results = args.results or (args.work / "quick_results" if args.quick else default)
     results.mkdir(parents=True, exist_ok=True)
     return scale, results
 
@@ -195,12 +197,13 @@ def realm_checkpoint(work: Path, data: Path, scale: Scale, seed: int, **model) -
         policy.fit(open_dataset(data), train)
         path.parent.mkdir(parents=True, exist_ok=True)
         policy.save(path)
-        path.with_suffix(".json").write_text(json.dumps({"data": str(data), "train": train,
-                                                         "train_s": time.perf_counter() - start}, indent=2))
+        write_json({"data": str(data), "train": train, "train_s": time.perf_counter() - start},
+                   path.with_suffix(".json"))
         print(f"  trained REALM {model or 'default'} seed {seed} in {time.perf_counter() - start:.0f} s",
               file=sys.stderr)
         TRAINED.append((f"REALM {model or 'default'} seed {seed}", time.perf_counter() - start))
-    else:
+        TRAINED_PATHS.add(path)
+    elif path not in TRAINED_PATHS:
         REUSED.append(f"REALM {model or 'default'} seed {seed}")
     return path
 
@@ -216,23 +219,23 @@ def train(jobs: list[tuple], workers: int) -> None:
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        for trained in pool.map(_train_one, jobs):
+        for trained, paths in pool.map(_train_one, jobs):
             TRAINED.extend(trained)
+            TRAINED_PATHS.update(paths)
 
 
-def _train_one(job: tuple, keep: bool = False) -> list[tuple[str, float]]:
-    """One job of `train` (in a worker process unless `keep`): what it trained (name, seconds)."""
+def _train_one(job: tuple, keep: bool = False) -> tuple[list[tuple[str, float]], set[Path]]:
+    """One job of `train` (in a worker process unless `keep`): what it trained ((name, seconds), paths)."""
     function, args, kwargs = job
     if not keep:
         TRAINED.clear()
+        TRAINED_PATHS.clear()
     function(*args, **kwargs)
-    return list(TRAINED)
+    return list(TRAINED), set(TRAINED_PATHS)
 
 
 def coarse_checkpoint(realm_ckpt: Path) -> Path:
     """The same trained REALM with the refinement removed (its stage-I coarse output): the RM-off ablation."""
-    from dataclasses import replace
-
     from policies.realm import RealmPolicy
     from policies.realm.model import RealmGenerator
 
@@ -261,7 +264,8 @@ def baseline_checkpoint(work: Path, data: Path, scale: Scale, name: str, seed: i
         policy.save(path)
         print(f"  fitted {name} seed {seed} in {time.perf_counter() - start:.0f} s", file=sys.stderr)
         TRAINED.append((f"{name} seed {seed}", time.perf_counter() - start))
-    else:
+        TRAINED_PATHS.add(path)
+    elif path not in TRAINED_PATHS:
         REUSED.append(f"{name} seed {seed}")
     return path
 
@@ -301,7 +305,8 @@ def reaction_cells(report: dict) -> list[str]:
     """Nod, brow-raise and smile response (% of the truth's) and whether the model reacts."""
     rr = report.get("reaction_response") or {}
     shares = [(rr.get(k) or {}).get("fraction") for k in REACTIONS]
-    return [fmt(None if x is None else 100 * x, 0) + ("" if x is None else "%") for x in shares] + \
+    return [fmt(None if x is None else abs(100 * x) if abs(100 * x) < 0.5 else 100 * x, 0) + ("" if x is None else "%")
+            for x in shares] + \
         ["yes" if reacts(report) else "**no**"]
 
 

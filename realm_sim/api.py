@@ -119,7 +119,8 @@ def ground(motion: FaceMotion, *, spec: ChannelSpec | PathLike | None = None,
            rules: PathLike | None = None) -> Grounded:
     """The grounding path offline: retarget, centred smoothing, calibration (reference: the first second),
     clamp and Ruckig. Returns `Grounded`: `command` and `target` (ticks x 21, channel units, at the spec's
-    servo rate `rate_hz`), `saturated` (frames x 21), `fps`, `ticks_per_frame`.
+    servo rate `rate_hz`), `saturated` (frames x 21, the clamp's mask), `excess` (frames x 21, how far each
+    target lay beyond its range, channel units), `guard_count`, `fps`, `ticks_per_frame`.
 
     `spec` is the channel spec (object or YAML path; default models/ameca_channels.yaml), `rules` a
     retargeting rules file (default models/ameca_retarget.yaml).
@@ -129,6 +130,13 @@ def ground(motion: FaceMotion, *, spec: ChannelSpec | PathLike | None = None,
 
     spec = _spec(spec)
     return grounding.ground(motion, spec, load_rules(rules, channels=spec.names) if rules is not None else None)
+
+
+def _check_motion_frames(motion: FaceMotion | None, commands: Grounded) -> None:
+    """InputError unless `motion` (when given) has the commands' frames."""
+    frames = commands.saturated.shape[0]
+    if motion is not None and motion.frames != frames:
+        raise InputError(f"motion: {motion.frames} frames, but the commands have {frames}")
 
 
 def run_twin(commands: Grounded, out: PathLike | None = None, *, motion: FaceMotion | None = None,
@@ -147,6 +155,7 @@ def run_twin(commands: Grounded, out: PathLike | None = None, *, motion: FaceMot
 
     if motion is not None and out is None:
         raise InputError("motion: it is written to the run folder; give out as well")
+    _check_motion_frames(motion, commands)
     spec = _spec(spec)
     twin = _twin(commands, spec, face)
     with (output_folder(out, overwrite=overwrite) if out is not None else nullcontext()) as folder:
@@ -183,9 +192,8 @@ def render_video(commands: Grounded, out: PathLike, *, audio: PathLike | np.ndar
     check_writable(out, overwrite, "video")
     spec = _spec(spec)
     track_audio = _audio(audio, sample_rate_hz) if audio is not None else None
+    _check_motion_frames(motion, commands)
     frames = commands.saturated.shape[0]
-    if motion is not None and motion.frames != frames:
-        raise InputError(f"motion: {motion.frames} frames, but the commands have {frames}")
     twin = _twin(commands, spec, face)
     with (tempfile.TemporaryDirectory(prefix="realm_sim_track_") as scratch,
           FaceRenderer(twin, camera, *size) as renderer,

@@ -17,7 +17,7 @@ LAG = 5
 
 @dataclass
 class FakeClip:
-    """The attributes of realm_sim.datasets.Clip that the baselines read."""
+    """The attributes of realm_sim.data.datasets.Clip that the baselines read."""
 
     clip_id: str
     speaker_features: np.ndarray

@@ -1,4 +1,4 @@
-"""Shared detectors of reference/metrics.md on signals with known answers."""
+"""Shared detectors (realm_sim.detectors) on signals with known answers."""
 
 import numpy as np
 import pytest

@@ -111,7 +111,7 @@ def test_live_as_fast_as_possible_matches_the_offline_path(files, fast_run):
     # newest frame, so it lags and overshoots a little where the centred one interpolates), and the online
     # reference (a running mean until frame N, then the mean of N causally smoothed frames).
     span = spec.vector("q_max") - spec.vector("q_min")
-    # the live command runs one frame (10 ticks) behind the offline one (realm_sim.live: playout schedule)
+    # the live command runs one frame (10 ticks) behind the offline one (realm_sim.apps.live: playout schedule)
     error = np.abs(commands[10:] - offline.command[:-10])[30 * 10:] / span
     assert error.max() < 0.03, (error.max(), spec.names[int(error.max(axis=0).argmax())])
     assert np.sqrt((error ** 2).mean(axis=0)).max() < 0.01

@@ -1,4 +1,4 @@
-"""Golden tests of realm_sim.metrics against cases computed by hand."""
+"""Golden tests of realm_sim.evaluation.metrics against cases computed by hand."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The REACT metrics (realm_sim.react_metrics) on hand-made sequences with known answers, and their properties."""
+"""The REACT metrics (realm_sim.evaluation.react_metrics) on hand-made sequences with known answers."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""espeak-ng through `realm_sim.speech`: exact marks, determinism per fresh process, and bad input."""
+"""espeak-ng through `realm_sim.data.speech`: exact marks, determinism per fresh process, and bad input."""
 
 import json
 import re

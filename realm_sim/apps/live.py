@@ -310,7 +310,7 @@ def chunk_samples(chunk_s: float, sample_rate_hz: int) -> int:
 class LiveView:
     """A Rerun gRPC server on 127.0.0.1:`port` fed with the face video and key channels as the run goes.
 
-    Entities as in `realm_sim.recording`: `camera/<camera>` (frames), `channels/<name>/{target,command,
+    Entities as in `realm_sim.twin.recording`: `camera/<camera>` (frames), `channels/<name>/{target,command,
     achieved}` (key channels at the servo rate), plus `live/latency_ms` and `live/deadline_misses`, on
     the `time` timeline (run time, s). Connect with `rerun --connect rerun+http://127.0.0.1:PORT/proxy`.
     A live run drives it from its own process (`ViewProcess`), so that rendering never holds up a tick.

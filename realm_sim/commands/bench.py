@@ -203,7 +203,8 @@ def run(args) -> int:
     info = machine()
     results: dict = {"machine": info, "seconds": clip_s, "frames": frames, "render_size": list(size)}
     print(f"benchmark: {clip_s:.1f} s of speech ({frames} frames) on {info['cpu']} ({info['cores']} cores), "
-          f"GPU {info['gpu'] or 'none'}, GL {info['gl']}, load average {info['load_average_start']}", flush=True)
+          f"GPU {info['gpu'] or 'none'}, GL {info['gl']}, load average {_shown_load(info['load_average_start'])}",
+          flush=True)
 
     print("model ...", flush=True)
     results["model_cpu"] = bench_model(policy, features, fps, args.batch, args.repeats, "cpu")
@@ -249,6 +250,10 @@ def check_outputs(args) -> None:
         args.docs.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{args.docs}: cannot read the benchmarks page ({err.__class__.__name__})") from None
+
+
+def _shown_load(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:g}"
 
 
 def write_outputs(args, results: dict, table: str) -> None:
@@ -399,8 +404,10 @@ def docs_block(r: dict, table: str, args) -> tuple[str, str, str]:
         f"### {'GPU' if info['gpu'] else 'CPU only'}: {info['cpu']}, {info['cores']} cores"
         + (f", {info['gpu']}" if info["gpu"] else ", no GPU"),
         "",
-        f"Command: `{command}` ({time.strftime('%Y-%m-%d')}; torch {info['torch']}, GL `{info['gl']}`; "
-        f"load average {info['load_average_start']} at the start and {info['load_average_end']} at the end, "
+        f"Command: `{command}` (torch {info['torch']}, GL `{info['gl']}`; "
+        f"load average {_shown_load(info['load_average_start'])} at the start and "
+        f"{_shown_load(info['load_average_end'])} at "
+        "the end, "
         "from other jobs on the same machine: wall-clock figures are lower bounds of an idle machine's).",
         f"Goals: the demo on 30 s of speech under {DEMO_GOAL_S:.0f} s, video included; streaming at most "
         f"{STREAM_COMPUTE_GOAL_MS:.0f} ms of compute per frame on average; everything else but rendering over "

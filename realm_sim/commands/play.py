@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from realm_sim.twin.render import FaceRenderer, check_view
     from realm_sim.twin.sim import SimulationError
 
-    stages = Stages(progress=True)
+    stages = Stages(progress=True)  # as demo: the bars go to stderr
     try:
         # Entered first: an existing output is refused before any work, and any failure leaves nothing.
         inputs = (args.file, args.spec, args.rules, args.audio)

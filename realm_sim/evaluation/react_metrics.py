@@ -3,8 +3,8 @@
 Definitions follow the REACT 2023 and REACT 2024 challenge papers ("Multiple Appropriate Facial Reaction
 Generation") and their baseline code's metric modules. A method gives S samples per clip (the
 challenges use 10; different seeds of the method) and each clip has an appropriate set of K reactions
-(here drawn exactly by the benchmark, `realm_sim.appropriate`). Every metric is computed per block
-(expression, pose) on sequences T x d, like the paper's metrics in `realm_sim.metrics`:
+(here drawn exactly by the benchmark, `realm_sim.data.appropriate`). Every metric is computed per block
+(expression, pose) on sequences T x d, like the paper's metrics in `realm_sim.evaluation.metrics`:
 
 - FRCorr (appropriateness, higher better): per sample the largest concordance correlation coefficient
   (CCC) with any reaction of the appropriate set; mean over samples and clips.

@@ -1,7 +1,7 @@
 """Physical grounding: face motion -> retarget -> smooth -> calibrate -> clamp -> Ruckig -> servo commands.
 
 `ground` runs a whole clip offline (centred smoothing, reference from the clip); `StreamingGrounder`
-runs the stages before the limiter frame by frame, causally, for a stream (`realm_sim.live`).
+runs the stages before the limiter frame by frame, causally, for a stream (`realm_sim.apps.live`).
 """
 
 from __future__ import annotations

@@ -61,7 +61,10 @@ def choose_backend() -> None:
             return
         import importlib
 
-        from mujoco.rendering.classic import gl_context
+        try:
+            from mujoco.rendering.classic import gl_context
+        except ImportError:  # mujoco 3.x
+            from mujoco import gl_context
         gl_context.GLContext = importlib.import_module(f"mujoco.{chosen}").GLContext
 
 
