@@ -31,7 +31,8 @@ from realm_sim.cli import main as cli_main
 from realm_sim.errors import InputError
 from realm_sim.evaluation import metrics
 
-RESULTS_DIR = Path(__file__).resolve().parent / "results"
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS_DIR = ROOT / "experiments" / "results"
 DEFAULT_WORK = Path(tempfile.gettempdir()) / "realm-sim-experiments"
 # Models this process trained (name, seconds) and reused from the cache, for the result file's header.
 TRAINED: list[tuple[str, float]] = []
@@ -331,8 +332,9 @@ def mean_std(reports: list[dict]) -> tuple[dict, dict]:
 
 
 def header(title: str, scale: Scale, wall_s: float) -> str:
-    command = "python " + " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).as_posix().split("/main/")[-1]]
-                                   + sys.argv[1:])
+    script = Path(sys.argv[0]).resolve()
+    shown = script.relative_to(ROOT).as_posix() if script.is_relative_to(ROOT) else script.name
+    command = "python " + " ".join(shlex.quote(a) for a in [shown] + sys.argv[1:])
     return "\n".join([
         f"# {title}", "",
         f"Command: `{command}`  ", f"Wall time: {wall_s:.0f} s on {machine.cpu_model()} "

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from video_probe import read_video, video_streams
 
 import realm_sim
 from realm_sim import api, constants
-from realm_sim.apps.demo import EXAMPLE_SPEECH, read_video, video_streams
+from realm_sim.apps.demo import EXAMPLE_SPEECH
 from realm_sim.audio import load_wav, save_wav
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, save_motion_npz

@@ -8,9 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from video_probe import read_video, video_streams
 
 from realm_sim import constants
-from realm_sim.apps.demo import EXAMPLE_SPEECH, read_video, run_demo, video_streams
+from realm_sim.apps.demo import EXAMPLE_SPEECH, run_demo
 from realm_sim.audio import load_wav, save_wav
 from realm_sim.cli import main
 from realm_sim.motion import load_motion_npz

@@ -228,7 +228,8 @@ def test_a_target_touching_its_limit_by_a_hair_does_not_warn(tmp_path, capsys):
 
 
 def test_video_carries_the_audio_and_the_strip(tmp_path, capsys):
-    from realm_sim.apps.demo import read_video, video_streams
+    from video_probe import read_video, video_streams
+
     from realm_sim.audio import save_wav
 
     source = _motion_npz(tmp_path / "motion.npz")

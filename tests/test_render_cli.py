@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from video_probe import read_video, video_streams
 
 from realm_sim import constants
-from realm_sim.apps.demo import read_video, video_streams
 from realm_sim.audio import save_wav
 from realm_sim.cli import main
 from realm_sim.motion import neutral_motion, save_motion_npz

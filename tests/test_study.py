@@ -149,8 +149,10 @@ def test_duplicate_rating_and_missing_column_and_cli_exit_code(tmp_path, capsys)
 
 # --- study make ---------------------------------------------------------------------------------
 
+from video_probe import read_video, video_streams  # noqa: E402
+
 from realm_sim import constants  # noqa: E402
-from realm_sim.apps.demo import read_video, render_panels, video_streams  # noqa: E402
+from realm_sim.apps.demo import render_panels  # noqa: E402
 from realm_sim.audio import save_wav  # noqa: E402
 from realm_sim.motion import neutral_motion, save_motion_npz  # noqa: E402
 

@@ -300,7 +300,12 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
 
 def _demo_files(out: Path, video: bool, rerun: bool) -> dict[str, Path]:
     """Name -> path of each file of a demo's run folder."""
-    from realm_sim.twin.runlog import COMMANDS_FILE, MOTION_FILE, SUMMARY_FILE, TRACKING_FILE
+    from realm_sim.twin.runlog import (
+        COMMANDS_FILE,
+        MOTION_FILE,
+        SUMMARY_FILE,
+        TRACKING_FILE,
+    )
 
     files = {"video": out / VIDEO_FILE, "still": out / STILL_FILE} if video else {}
     if rerun:
@@ -344,27 +349,6 @@ def format_summary(result: DemoResult) -> str:
                  f"{result.listening['blinks_per_minute']:.1f} blinks per minute")
     lines.append(f"wall time: {result.stages.format()}")
     return "\n".join(lines)
-
-
-def read_video(path: str | os.PathLike) -> tuple[dict, np.ndarray]:
-    """(ffmpeg's metadata, frames T x H x W x 3 uint8) of a video, decoded by imageio-ffmpeg."""
-    import imageio_ffmpeg
-
-    gen = imageio_ffmpeg.read_frames(str(path))
-    meta = next(gen)
-    w, h = meta["size"]
-    return meta, np.stack([np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in gen])
-
-
-def video_streams(path: str | os.PathLike) -> list[str]:
-    """The stream lines ffmpeg reports for a media file (e.g. 'Stream #0:1...: Audio: aac ...')."""
-    import subprocess
-
-    import imageio_ffmpeg
-
-    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)],
-                           capture_output=True, text=True)
-    return [line.strip() for line in probe.stderr.splitlines() if line.strip().startswith("Stream #")]
 
 
 def render_panels(motions: list[FaceMotion], labels: list[str], out_video: str | os.PathLike, *,
