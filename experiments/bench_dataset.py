@@ -14,8 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from realm_sim import machine
-from realm_sim import detectors
+from realm_sim import detectors, machine
 from realm_sim.data.datasets import open_dataset
 
 

@@ -16,8 +16,7 @@ import time
 import numpy as np
 from ruckig import InputParameter, OutputParameter, Ruckig, Synchronization
 
-from realm_sim import machine
-from realm_sim import grounding
+from realm_sim import grounding, machine
 from realm_sim import spec as spec_module
 from realm_sim.data import synth
 from realm_sim.grounding import retarget

@@ -31,8 +31,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from realm_sim import machine  # noqa: E402
-from realm_sim import constants  # noqa: E402
+from realm_sim import (
+    constants,  # noqa: E402
+    machine,  # noqa: E402
+)
 from realm_sim.atomic import atomic_path  # noqa: E402
 from realm_sim.audio import load_wav, save_wav  # noqa: E402
 

@@ -31,8 +31,11 @@ sys.path.insert(0, str(ROOT))
 from policies.realm.checkpoint import Normalization  # noqa: E402
 from policies.realm.inference import DEFAULT_CHECKPOINT, RealmPolicy, RealmStream  # noqa: E402
 from policies.realm.model import RealmConfig, RealmGenerator  # noqa: E402
-from realm_sim import machine  # noqa: E402
-from realm_sim import audio, constants  # noqa: E402
+from realm_sim import (  # noqa: E402
+    audio,
+    constants,
+    machine,  # noqa: E402
+)
 from realm_sim.atomic import atomic_path  # noqa: E402
 
 

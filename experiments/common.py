@@ -24,8 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from realm_sim import machine
-from realm_sim import evaluation
+from realm_sim import evaluation, machine
 from realm_sim.atomic import atomic_path, write_json
 from realm_sim.cli import main as cli_main
 from realm_sim.errors import InputError

@@ -10,9 +10,9 @@ lag runs seed 0; a lag whose result is close (CLOSE_FRAMES) runs the other seeds
 
 from __future__ import annotations
 
+import common
 import numpy as np
 
-import common
 from realm_sim import evaluation
 from realm_sim.data import synth
 

@@ -16,8 +16,10 @@ import argparse
 import numpy as np  # noqa: E402
 
 from realm_sim import constants  # noqa: E402
-from realm_sim.apps.demo import face_scene  # noqa: E402
-from realm_sim.twin import Twin  # noqa: E402
+from realm_sim.twin import (
+    Twin,  # noqa: E402
+    face_scene,  # noqa: E402
+)
 from realm_sim.twin.render import FaceRenderer, write_png
 from realm_sim.twin.strip import label_panel  # noqa: E402
 from realm_sim.util import parse_size

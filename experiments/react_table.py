@@ -13,6 +13,7 @@ from pathlib import Path
 
 import common
 from main_table import LABELS, METHODS, SPLITS
+
 from realm_sim import evaluation
 from realm_sim.data import appropriate
 

@@ -183,9 +183,9 @@ def render_video(commands: Grounded, out: PathLike, *, audio: PathLike | np.ndar
     """
     import tempfile
 
-    from realm_sim.apps.demo import RunRender
     from realm_sim.twin.render import FaceRenderer
     from realm_sim.twin.sim import simulate
+    from realm_sim.twin.video import RunRender
     from realm_sim.util import check_writable
 
     out = Path(out)
@@ -310,8 +310,7 @@ def _audio(audio: PathLike | np.ndarray, sample_rate_hz: int | None) -> tuple[np
 
 def _twin(commands: Grounded, spec: ChannelSpec, face: str) -> Twin:
     """The twin of `spec` with the `face` variant, checked to take `commands`."""
-    from realm_sim.apps.demo import face_scene
-    from realm_sim.twin import Twin
+    from realm_sim.twin import Twin, face_scene
 
     channels = commands.command.shape[1] if commands.command.ndim == 2 else None
     if channels != len(spec) or abs(commands.rate_hz - spec.timing.servo_hz) > 1e-9:

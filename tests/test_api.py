@@ -118,7 +118,7 @@ def test_bad_input_is_one_line_naming_the_argument(example, tmp_path):
 
 def test_render_video_with_the_strip_is_the_cli_video(example, tmp_path):
     """strip=True: the face over the demo's strip (half its height), the audio track; the gate of `motion`."""
-    from realm_sim.apps.demo import strip_height
+    from realm_sim.twin.video import strip_height
 
     ns, folder, _ = example
     out = realm_sim.render_video(ns["grounded"], tmp_path / "strip.mp4", audio=folder / "speech.wav",

@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from realm_sim import constants
-from realm_sim.apps.demo import RECORDING_FILE, VIDEO_FILE
 from realm_sim.atomic import load_npz, output_folder
 from realm_sim.commands._types import add_face_argument
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
 from realm_sim.spec import load_spec
 from realm_sim.twin import runlog
+from realm_sim.twin.video import RECORDING_FILE, VIDEO_FILE
 from realm_sim.util import parse_size
 
 
@@ -63,10 +63,11 @@ def is_command_file(path: Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from realm_sim.apps.demo import RunRender, Stages, face_scene, simulate_run
-    from realm_sim.twin import Twin
+    from realm_sim.apps.demo import Stages, simulate_run
+    from realm_sim.twin import Twin, face_scene
     from realm_sim.twin.render import FaceRenderer, check_view
     from realm_sim.twin.sim import SimulationError
+    from realm_sim.twin.video import RunRender
 
     stages = Stages(progress=True)  # as demo: the bars go to stderr
     try:

@@ -55,9 +55,8 @@ def parse_values(items: list[str], spec) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from realm_sim.apps.demo import face_scene
     from realm_sim.spec import load_spec
-    from realm_sim.twin import Twin
+    from realm_sim.twin import Twin, face_scene
     from realm_sim.twin.render import (
         FaceRenderer,
         write_png,

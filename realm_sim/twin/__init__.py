@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -169,3 +170,10 @@ def _apply_gains(actuator, channel) -> None:
     if channel.forcerange is not None:
         actuator.forcerange = list(channel.forcerange)
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+
+
+def face_scene(face: str) -> Path:
+    """The scene file of a face variant ("skin", "primitive"); InputError naming the choices otherwise."""
+    if face not in constants.FACE_SCENES:
+        raise InputError(f"face '{face}': no such face (faces: {', '.join(constants.FACE_SCENES)})")
+    return constants.FACE_SCENES[face]

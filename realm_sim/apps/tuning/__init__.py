@@ -24,7 +24,12 @@ from realm_sim.apps.tuning.grid import (
 )
 from realm_sim.apps.tuning.plots import plot_pareto
 from realm_sim.apps.tuning.probes import BLINK_DURATION_S, probe_fidelity
-from realm_sim.apps.tuning.report import RECOMMENDATION_JSON, RECOMMENDED_SPEC, RESULTS_CSV, tune
+from realm_sim.apps.tuning.report import (
+    RECOMMENDATION_JSON,
+    RECOMMENDED_SPEC,
+    RESULTS_CSV,
+    tune,
+)
 from realm_sim.apps.tuning.sweep import SweepContext, evaluate_setting, run_sweep
 
 __all__ = [

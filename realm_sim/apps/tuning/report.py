@@ -30,7 +30,12 @@ from realm_sim.apps.tuning.grid import (
     settings_for,
 )
 from realm_sim.apps.tuning.plots import plot_overview, plot_pareto
-from realm_sim.apps.tuning.sweep import SweepContext, current_gains, evaluate_setting, run_sweep
+from realm_sim.apps.tuning.sweep import (
+    SweepContext,
+    current_gains,
+    evaluate_setting,
+    run_sweep,
+)
 from realm_sim.atomic import atomic_path, output_folder, write_json
 from realm_sim.errors import InputError
 from realm_sim.grounding import ground, retarget
