@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from realm_sim import constants
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, validate_motion
 from realm_sim.motion import read_face_motion as load_motion
@@ -33,7 +34,6 @@ __all__ = ["FaceMotion", "TwinRun", "evaluate", "generate", "generate_split", "g
            "load_policy", "render_video", "run_twin", "save_motion"]
 
 PathLike = str | os.PathLike
-FACE_SIZE = (640, 480)  # default video frame size, pixels (W, H)
 
 
 @dataclass
@@ -47,11 +47,16 @@ class TwinRun:
 
 def load_policy(checkpoint: PathLike | None = None) -> Policy:
     """The policy saved in `checkpoint` (REALM or a baseline, by the file's "policy" entry); default: the
-    bundled REALM robot-preset checkpoint, assets/realm_robot.pt."""
+    bundled REALM robot-preset checkpoint, assets/realm_robot.pt. InputError naming the file when it is
+    missing or unreadable."""
     from policies import load_policy as load
     from policies.realm.inference import DEFAULT_CHECKPOINT
 
-    return load(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
+    path = DEFAULT_CHECKPOINT if checkpoint is None else Path(checkpoint)
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint not found" + ("" if checkpoint is not None else
+                                                             " (the default REALM checkpoint; pass --checkpoint)"))
+    return load(path)
 
 
 def generate(audio: PathLike | np.ndarray, policy: Policy | PathLike | None = None, *,
@@ -65,7 +70,6 @@ def generate(audio: PathLike | np.ndarray, policy: Policy | PathLike | None = No
     the listener's motion before the clip (None: the neutral face); `seed` makes sampling repeatable;
     `threads` is torch's intra-op thread count while generating (1 is fastest at batch 1).
     """
-    from realm_sim import constants
     from realm_sim.audio import audio_features
     from realm_sim.util import torch_threads
 
@@ -170,7 +174,7 @@ def run_twin(commands: Grounded, out: PathLike | None = None, *, motion: FaceMot
 def render_video(commands: Grounded, out: PathLike, *, audio: PathLike | np.ndarray | None = None,
                  sample_rate_hz: int | None = None, motion: FaceMotion | None = None,
                  spec: ChannelSpec | PathLike | None = None, face: str = "skin", camera: str = "front",
-                 size: tuple[int, int] = FACE_SIZE, strip: bool = False, overwrite: bool = False,
+                 size: tuple[int, int] = constants.FACE_SIZE, strip: bool = False, overwrite: bool = False,
                  progress: bool = False) -> Path:
     """Render the twin driven by `commands` to an H.264 MP4 at `out`: one frame per motion frame at the
     commands' fps, the face `size` (width, height) pixels from the scene camera `camera`, with `audio` (a

@@ -64,3 +64,4 @@ assert len(CHANNELS) == 21
 DEFAULT_FPS = 30.0
 DEFAULT_SERVO_HZ = 300.0
 DEFAULT_PHYSICS_HZ = 600.0
+FACE_SIZE = (640, 480)  # the face's video frame, pixels (W, H): demo, play, render_video

@@ -37,7 +37,6 @@ from realm_sim.util import check_writable, torch_threads
 
 TIMINGS_FILE = "timings.json"
 EXAMPLE_SPEECH = constants.ASSETS_DIR / "example_speech.wav"
-FACE_SIZE = (640, 480)  # demo face panel, pixels (W, H)
 PANEL_SIZE = (320, 320)  # one panel of a side-by-side render
 
 
@@ -71,19 +70,14 @@ class Stages:
 def load_policy_for_robot(checkpoint: str | os.PathLike | None):
     """The policy of `checkpoint` (default: REALM's robot checkpoint in assets/), checked to output the
     robot preset from log-mel features."""
-    from policies import load_policy
-    from policies.realm.inference import DEFAULT_CHECKPOINT
+    from realm_sim.api import load_policy
     from realm_sim.audio import FEATURE_DIM
 
-    path = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
-    if not path.is_file():
-        raise InputError(f"{path}: checkpoint not found" + (
-            "" if checkpoint is not None else " (the default REALM checkpoint; pass --checkpoint)"))
-    policy = load_policy(path)
+    policy = load_policy(checkpoint)
     if hasattr(policy, "check_preset"):
         policy.check_preset("robot", len(constants.ARKIT_BLENDSHAPES), len(constants.HEAD_AXES), FEATURE_DIM)
     elif policy.preset != "robot":
-        raise InputError(f"{path}: policy is for preset {policy.preset}; the twin needs the robot preset")
+        raise InputError(f"{checkpoint}: policy is for preset {policy.preset}; the twin needs the robot preset")
     return policy
 
 
@@ -124,8 +118,9 @@ class DemoResult:
 
 def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "runs/demo", *,
              checkpoint: str | os.PathLike | None = None, seed: int = 0, spec_path=None, rules_path=None,
-             video: bool = True, rerun: bool = False, overwrite: bool = False, size: tuple[int, int] = FACE_SIZE,
-             camera: str = "front", face: str = "skin", strip: bool = True, progress: bool = True) -> DemoResult:
+             video: bool = True, rerun: bool = False, overwrite: bool = False,
+             size: tuple[int, int] = constants.FACE_SIZE, camera: str = "front", face: str = "skin",
+             strip: bool = True, progress: bool = True) -> DemoResult:
     """Speech (WAV; default: the bundled example) to a run folder with motion, commands, tracking and
     summary and (by default) a video: the face (`face`: a key of constants.FACE_SCENES), and under it a
     strip half the face's height (`strip=False`, the study mode: the face alone)."""

@@ -59,15 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def load_streaming_policy(path: Path | None):
     """A REALM robot-preset policy that has a streaming mode (log-mel features), or an InputError saying why not."""
-    from policies import load_policy
     from policies.realm.inference import DEFAULT_CHECKPOINT, RealmPolicy
+    from realm_sim.api import load_policy
     from realm_sim.audio import FEATURE_DIM
 
-    path = DEFAULT_CHECKPOINT if path is None else Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: checkpoint not found" + ("" if path != DEFAULT_CHECKPOINT else
-                                                             " (the default REALM checkpoint; pass --checkpoint)"))
     policy = load_policy(path)
+    path = DEFAULT_CHECKPOINT if path is None else Path(path)
     if not isinstance(policy, RealmPolicy):
         raise InputError(f"{path}: policy '{policy.name}' has no streaming mode (live needs a REALM checkpoint)")
     if policy.preset != "robot":
