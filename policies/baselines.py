@@ -273,6 +273,9 @@ class _GRURegressor(nn.Module):
         return seed_frame[:, None, :] + self.head(y)
 
 
+LOSSES = {"l1": lambda e: e.abs().mean(), "mse": lambda e: e.pow(2).mean()}
+
+
 @dataclass
 class RegressorConfig:
     hidden: int = 128
@@ -284,17 +287,21 @@ class RegressorConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     velocity_weight: float = 1.0
+    loss: str = "l1"  # per-frame loss: "l1" (fits the conditional median) or "mse" (the conditional mean)
     max_windows: int | None = None  # cap on training windows per epoch (random subset), None = all
 
 
 @register_policy("sequence_regressor")
 class SequenceRegressor(Baseline):
-    """Deterministic GRU regressor on audio and the history frame: L1 + velocity loss, no refinement, no delay prior."""
+    """Deterministic GRU regressor on audio and the history frame: L1 (or MSE) + velocity loss, no refinement, no
+    delay prior."""
 
     defaults = asdict(RegressorConfig())
 
     def __init__(self, **config):
         super().__init__(**config)
+        if self.config["loss"] not in LOSSES:
+            raise InputError(f"{self.name}: loss must be one of {', '.join(LOSSES)}, got {self.config['loss']!r}")
         self._net: _GRURegressor | None = None
 
     def _build(self, audio_dim: int, motion_dim: int) -> _GRURegressor:
@@ -337,7 +344,7 @@ class SequenceRegressor(Baseline):
                 idx = torch.as_tensor(order[i:i + cfg.batch_size])
                 a, m = xa[idx], xm[idx]
                 pred = net(a, m[:, 0])
-                loss = (pred - m).abs().mean() + cfg.velocity_weight * \
+                loss = LOSSES[cfg.loss](pred - m) + cfg.velocity_weight * \
                     ((pred.diff(dim=1) - m.diff(dim=1)) ** 2).mean()
                 opt.zero_grad()
                 loss.backward()

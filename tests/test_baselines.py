@@ -102,6 +102,16 @@ def test_sequence_regressor_learns_and_is_deterministic():
     np.testing.assert_array_equal(run(other, test).expression, run(policy, test).expression)
 
 
+def test_sequence_regressor_with_mse_loss_learns_another_fit():
+    train = [audio_driven_clip(i) for i in range(4)]
+    config = dict(epochs=20, window_frames=48, stride_frames=8, batch_size=8, hidden=32, layers=1, lr=3e-3)
+    mse = baselines.SequenceRegressor(loss="mse", **config).fit(train, seed=1)
+    assert mse.state["train_loss"][-1] < 0.8 * mse.state["train_loss"][0]
+    l1 = baselines.SequenceRegressor(**config).fit(train, seed=1)
+    test = audio_driven_clip(9)
+    assert not np.allclose(run(mse, test).expression, run(l1, test).expression)
+
+
 def test_bad_input(tmp_path, clips):
     with pytest.raises(InputError, match="no training clips"):
         baselines.MeanListener().fit([])
@@ -114,6 +124,8 @@ def test_bad_input(tmp_path, clips):
         baselines.MeanListener().generate(clips[0].speaker_features, FPS)
     with pytest.raises(InputError, match="unknown settings"):
         baselines.MeanListener(window=3)
+    with pytest.raises(InputError, match="loss must be one of l1, mse"):
+        baselines.SequenceRegressor(loss="huber")
     fitted = baselines.MeanListener().fit(clips[:2])
     with pytest.raises(InputError, match="T x 81"):
         fitted.generate(np.zeros((10, 5)), FPS)

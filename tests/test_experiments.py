@@ -103,6 +103,13 @@ def test_twin_plausibility(work):
         assert finite(r["rmse_mean"]) and r["limit_violations"] == 0 and r["rate_violations"] == 0
 
 
+def test_regressor_ceiling(work):
+    md, data = run_quick("regressor_ceiling", work)
+    assert len(data["rows"]) == 6 and all(set(row) == {"test", "ood"} for row in data["rows"].values())
+    assert "GRU regressor, MSE, audio + true cues | ood" in md and "median of the listener's draws | test" in md
+    assert isinstance(data["rows"]["mean of the listener's draws"]["test"]["reacts"], bool)
+
+
 def test_default_checkpoint_figures_on_a_small_benchmark(tmp_path):
     """train_default_checkpoint's measurements, from the neutral face: split figures against a baseline, the
     listening metrics, stillness on silence and long speech, the bundled speech and the seeds."""

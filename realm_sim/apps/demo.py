@@ -11,7 +11,6 @@ study kit).
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from contextlib import ExitStack, contextmanager
@@ -22,7 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from realm_sim import constants
-from realm_sim.atomic import atomic_path, output_folder
+from realm_sim.atomic import output_folder, write_json
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion
 from realm_sim.twin import face_scene
@@ -172,8 +171,7 @@ def run_demo(audio: str | os.PathLike | None = None, out: str | os.PathLike = "r
                                   source=str(audio_path), render=render, progress=progress)
         timings = {"audio": str(audio_path), "seed": seed, "checkpoint": str(getattr(policy, "source", checkpoint)),
                    "stages_s": stages.seconds, "stages_cpu_s": stages.cpu_seconds}
-        with atomic_path(tmp / TIMINGS_FILE) as t:
-            t.write_text(json.dumps(timings, indent=2) + "\n")
+        write_json(timings, tmp / TIMINGS_FILE)
     from realm_sim.evaluation import blinks_per_minute, nods_after_pauses
     listening = {"nods": nods_after_pauses(motion, samples, sample_rate),
                  "blinks_per_minute": blinks_per_minute(motion)}

@@ -39,7 +39,6 @@ load around the run.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import pickle
@@ -55,7 +54,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import write_json
 from realm_sim.audio import MAX_SAMPLE_RATE_HZ, MIN_SAMPLE_RATE_HZ
 from realm_sim.errors import InputError
 from realm_sim.grounding import retarget
@@ -976,6 +975,5 @@ def write_live_run(folder: str | os.PathLike, result: LiveResult, spec: ChannelS
     summary = runlog.write_run(folder, result.sim, spec, fps=result.latency["fps"], force_limit=force_limit,
                                target=result.target, saturated=result.saturated, excess=result.excess,
                                motion=result.motion, source=source)
-    with atomic_path(Path(folder) / LATENCY_FILE) as tmp:
-        tmp.write_text(json.dumps(result.latency, indent=1) + "\n")
+    write_json(result.latency, Path(folder) / LATENCY_FILE)
     return summary

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from realm_sim.atomic import atomic_path, output_folder, refuse_overwriting_inputs
+from realm_sim.atomic import atomic_path, output_folder, refuse_overwriting_inputs, write_json
 from realm_sim.errors import InputError
 
 CRITERIA = ("naturalness", "synchrony", "appropriateness", "preference")
@@ -157,8 +157,7 @@ def write_page(folder: str | os.PathLike, key_clips: dict) -> None:
 
 
 def write_key(path: str | os.PathLike, key: dict) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(key, indent=2) + "\n")
+    write_json(key, path)
 
 
 def load_key(path: str | os.PathLike) -> dict:

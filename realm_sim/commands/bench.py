@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from realm_sim.atomic import atomic_path
+from realm_sim.atomic import atomic_path, write_json
 from realm_sim.commands._types import between
 from realm_sim.errors import InputError
 from realm_sim.machine import cpu_count, cpu_model, load_average
@@ -264,8 +264,7 @@ def write_outputs(args, results: dict, table: str) -> None:
             tmp.write_text(f"# realm-sim bench\n\n{docs_block(results, table, args)[2]}\n", encoding="utf-8")
         print(f"wrote {args.out}")
     if args.json is not None:
-        with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+        write_json(results, args.json)
         print(f"wrote {args.json}")
     if args.docs is not None:
         update_docs(args.docs, results, table, args)

@@ -20,10 +20,9 @@ each other.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from realm_sim.atomic import atomic_path, refuse_overwriting_inputs
+from realm_sim.atomic import refuse_overwriting_inputs, write_json
 from realm_sim.commands._types import seed
 from realm_sim.errors import InputError
 
@@ -74,8 +73,7 @@ def _analyze(args) -> int:
     result = study.analyze(study.read_ratings(args.ratings, key), study.attention_clips(key))
     print(study.format_report(result))
     if args.json is not None:
-        with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps(result.as_dict(), indent=2) + "\n")
+        write_json(result.as_dict(), args.json)
         print(f"\nresults: {args.json}")
     return 0
 

@@ -32,7 +32,7 @@ import numpy as np
 import scipy.signal
 
 from realm_sim import audio, constants
-from realm_sim.atomic import atomic_path, output_folder
+from realm_sim.atomic import output_folder, write_json
 from realm_sim.data import sentences, speech
 from realm_sim.errors import InputError
 from realm_sim.motion import (
@@ -104,8 +104,7 @@ class Listener:
 # --- deterministic files ------------------------------------------------------------------------
 
 def save_json(path: str | Path, obj: dict) -> None:
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(json.dumps(obj, indent=2) + "\n")
+    write_json(obj, path)
 
 
 # --- identities ---------------------------------------------------------------------------------

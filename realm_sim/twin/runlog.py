@@ -9,14 +9,13 @@ Files (docs/design.md, "Run folder"): `motion.npz` (when the run came from face 
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from realm_sim.atomic import atomic_path, load_npz, save_npz
+from realm_sim.atomic import atomic_path, load_npz, save_npz, write_json
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, save_motion_npz
 from realm_sim.spec import ChannelSpec
@@ -353,6 +352,5 @@ def write_run(folder: str | os.PathLike, result: SimResult, spec: ChannelSpec, *
                         force_limit=force_limit, commands=commands_read_back, excess=excess)
     if source is not None:
         summary = {"source": str(source), **summary}
-    with atomic_path(folder / SUMMARY_FILE) as tmp:
-        tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(summary, folder / SUMMARY_FILE)
     return summary
