@@ -25,17 +25,20 @@ _OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing arrays to th
 _EYE_GEOMS = {side: (f"sclera_{side}", f"iris_{side}", f"pupil_{side}") for side in EYES}
 
 
-def check_view(twin: "Twin", camera: str, width: int, height: int) -> None:
-    """InputError naming the option unless `camera` is one of the scene's and width x height fits its
-    off-screen buffer: what FaceRenderer checks, for the commands to check with or without a video, so a
-    typo is never silently ignored."""
+def check_view(twin: "Twin", camera: str, width: int, height: int, options: bool = True) -> None:
+    """InputError unless `camera` is one of the scene's and width x height fits its off-screen buffer: what
+    FaceRenderer checks, for the commands to check with or without a video, so a typo is never silently
+    ignored. The message names the command-line option (`--camera`, `--size`), or with `options=False` the
+    argument."""
     model = twin.model
     cameras = [model.camera(i).name for i in range(model.ncam)]
     if camera not in cameras:
-        raise InputError(f"--camera {camera}: no such camera in the scene (cameras: {', '.join(cameras)})")
+        what = f"--camera {camera}" if options else f"camera '{camera}'"
+        raise InputError(f"{what}: no such camera in the scene (cameras: {', '.join(cameras)})")
     most = model.vis.global_
     if not (16 <= width <= most.offwidth and 16 <= height <= most.offheight):
-        raise InputError(f"--size {width}x{height}: must be within 16x16 .. {most.offwidth}x{most.offheight}")
+        what = "--size" if options else "frame size"
+        raise InputError(f"{what} {width}x{height}: must be within 16x16 .. {most.offwidth}x{most.offheight}")
 
 
 class FaceRenderer:
@@ -44,12 +47,7 @@ class FaceRenderer:
     def __init__(self, twin: "Twin", camera: str = "front", width: int = 640, height: int = 480):
         self.twin = twin
         model = twin.model
-        cameras = [model.camera(i).name for i in range(model.ncam)]
-        if camera not in cameras:
-            raise InputError(f"camera '{camera}' is not in the scene (cameras: {', '.join(cameras)})")
-        if not (16 <= width <= model.vis.global_.offwidth and 16 <= height <= model.vis.global_.offheight):
-            raise InputError(f"frame size {width}x{height}: must be within 16x16 .. "
-                             f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
+        check_view(twin, camera, width, height, options=False)
         self.camera, self.width, self.height = camera, width, height
         gl.choose_backend()
         try:
