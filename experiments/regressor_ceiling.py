@@ -2,9 +2,10 @@
 
 The main table's GRU regressor does not react. This bounds why, on the test and ood splits of the evaluation
 benchmark, every clip from the neutral face:
-- the conditional mean and the per-frame median of DRAWS fresh draws of each clip's own listener for the
-  same cues (`appropriate.draw_listeners`): what an MSE and an L1 regressor could reach if they knew the
-  listener and the cues;
+- the conditional mean and the per-frame median of fresh draws for the same cues
+  (`appropriate.draw_listeners`), of each clip's own listener (100 draws) and of every listener of the
+  benchmark (8 draws each): what an MSE and an L1 regressor could reach if they knew the cues, with and
+  without knowing the listener;
 - the GRU regressor trained with L1 and with MSE, on the audio alone and on the audio plus the true cue
   onsets as input channels (a perfect cue detector: per cue type, a trace that jumps to 1 at the cue and
   decays with CUE_DECAY_FRAMES), with EPOCH_FACTOR times the main table's epochs so that too short a
@@ -61,17 +62,20 @@ def response(clips, pred: list[FaceMotion]) -> dict:
     return {"cells": common.reaction_cells(report), **common.reaction_summary(report)}
 
 
-def draw_oracles(data, draws: int) -> dict:
-    """Per split, the conditional mean and per-frame median of `draws` fresh draws of each clip's listener."""
-    out = {"mean of the listener's draws": {}, "median of the listener's draws": {}}
-    for split in SPLITS:
-        clips = open_dataset(data).clips(split)
-        sets = appropriate.draw_listeners(data, split, draws, seed=DRAW_SEED)
-        for name, reduce in (("mean of the listener's draws", np.mean), ("median of the listener's draws", np.median)):
-            pred = [FaceMotion(reduce([m.expression for m in sets[c.clip_id]], axis=0),
-                               reduce([m.pose for m in sets[c.clip_id]], axis=0), c.listener_motion.fps)
-                    for c in clips]
-            out[name][split] = response(clips, pred)
+def draw_oracles(data, draws: int, population_draws: int) -> dict:
+    """Per split, the conditional mean and per-frame median of fresh draws of each clip's listener (`draws`)
+    and of every listener of the benchmark (`population_draws` each), for the clip's cues."""
+    out = {}
+    for whose, n, every in (("the listener's", draws, False), ("every listener's", population_draws, True)):
+        for statistic, reduce in (("mean", np.mean), ("median", np.median)):
+            out[f"{statistic} of {whose} draws"] = row = {}
+            for split in SPLITS:
+                clips = open_dataset(data).clips(split)
+                sets = appropriate.draw_listeners(data, split, n, seed=DRAW_SEED, every_listener=every)
+                pred = [FaceMotion(reduce([m.expression for m in sets[c.clip_id]], axis=0),
+                                   reduce([m.pose for m in sets[c.clip_id]], axis=0), c.listener_motion.fps)
+                        for c in clips]
+                row[split] = response(clips, pred)
     return out
 
 
@@ -100,17 +104,19 @@ def regressors(train, data, scale) -> dict:
 def main() -> None:
     run = common.start(__doc__)
     scale, train, data = run.scale, run.train, run.data
-    draws = 4 if run.args.quick else 100
-    rows = {**draw_oracles(data, draws), **regressors(train, data, scale)}
+    draws, population_draws = (4, 1) if run.args.quick else (100, 8)
+    rows = {**draw_oracles(data, draws, population_draws), **regressors(train, data, scale)}
     lines = ["| predictor | split | " + " | ".join(common.REACTION_HEADERS) + " |",
              "|---|---|" + "---|" * len(common.REACTION_HEADERS)]
     lines += [f"| {name} | {split} | " + " | ".join(row[split]["cells"]) + " |"
               for name, row in rows.items() for split in SPLITS]
-    body = [f"## Cue-locked response of deterministic predictors ({draws} draws per clip; GRU: "
+    body = [f"## Cue-locked response of deterministic predictors ({draws} draws of the clip's listener, "
+            f"{population_draws} of each listener of the benchmark; GRU: "
             f"{EPOCH_FACTOR}× the main table's epochs, seed 0)", "", *lines, "", common.REACTION_NOTE]
     common.write_results(run.results, "regressor_ceiling", "Can a deterministic regressor react?", scale,
                          run.timer.seconds, "\n".join(body),
-                         {"train_data": str(train), "data": str(data), "draws": draws, "cue_types": CUE_TYPES,
+                         {"train_data": str(train), "data": str(data), "draws": draws,
+                          "population_draws": population_draws, "cue_types": CUE_TYPES,
                           "cue_decay_frames": CUE_DECAY_FRAMES, "epoch_factor": EPOCH_FACTOR,
                           "rows": {n: {s: {k: v for k, v in r.items() if k != "cells"} for s, r in row.items()}
                                    for n, row in rows.items()}})

@@ -67,6 +67,23 @@ def test_draws_follow_the_speakers_cues_as_the_generator_does(bench):
     assert np.array_equal(redrawn, np.stack([d.expression for d in drawn]))
 
 
+def test_every_listener_draws_the_benchmarks_listeners_for_the_clips_cues(bench):
+    """`every_listener`: `draws` draws of each of the benchmark's listeners; the clip's own listener (at its
+    own draw seed) is among them, and the others move otherwise (their rest smile differs)."""
+    own = appropriate.draw_listeners(bench, "test", 2, seed=3)
+    listeners = json.loads((bench / "dataset.json").read_text())["listeners"]
+    ids = [entry["listener_id"] for entry in listeners]
+    clip = open_dataset(bench).clips("test")[0]
+    every = appropriate.draw_listeners(bench, "test", 2, seed=3, every_listener=True)[clip.clip_id]
+    assert len(every) == 2 * len(ids) and all(m.frames == clip.frames for m in every)
+    k = ids.index(clip.truth["listener_id"])
+    again = appropriate.draw_listeners(bench, "test", 2, seed=3 + appropriate.MAX_DRAWS * (k + 1))[clip.clip_id]
+    assert np.array_equal(every[2 * k].expression, again[0].expression)
+    assert not np.array_equal(every[2 * k].expression, own[clip.clip_id][0].expression)
+    smile = constants.ARKIT_BLENDSHAPES.index("mouthSmileLeft")
+    assert len({round(float(np.median(m.expression[:, smile])), 2) for m in every}) > 1
+
+
 def test_drawn_listeners_react_to_the_clips_cues(bench):
     """Every draw reacts to the clip's cues: the brow rises after emphasis cues more than at other frames."""
     column = constants.ARKIT_BLENDSHAPES.index("browInnerUp")

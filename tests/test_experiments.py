@@ -105,7 +105,7 @@ def test_twin_plausibility(work):
 
 def test_regressor_ceiling(work):
     md, data = run_quick("regressor_ceiling", work)
-    assert len(data["rows"]) == 6 and all(set(row) == {"test", "ood"} for row in data["rows"].values())
+    assert len(data["rows"]) == 8 and all(set(row) == {"test", "ood"} for row in data["rows"].values())
     assert "GRU regressor, MSE, audio + true cues | ood" in md and "median of the listener's draws | test" in md
     assert isinstance(data["rows"]["mean of the listener's draws"]["test"]["reacts"], bool)
 

@@ -57,8 +57,13 @@ def _benchmark(root: Path) -> tuple[dict, synth.SynthConfig]:
     return meta, synth.config_of(root)
 
 
-def draw_listeners(root: str | os.PathLike, split: str, draws: int, seed: int = 0) -> dict[str, list[FaceMotion]]:
-    """Per clip id of `split` (in the data set's order), `draws` fresh draws of its listener (FaceMotion)."""
+def draw_listeners(root: str | os.PathLike, split: str, draws: int, seed: int = 0,
+                   every_listener: bool = False) -> dict[str, list[FaceMotion]]:
+    """Per clip id of `split` (in the data set's order), `draws` fresh draws of its listener (FaceMotion).
+
+    With `every_listener`, `draws` draws of each of the benchmark's listeners instead, for the same cues (the
+    population's reactions: what a method that does not know the listener could expect); listener k of the
+    benchmark's list draws with seed `seed + MAX_DRAWS * (k + 1)`."""
     root = Path(root)
     if not 1 <= draws <= MAX_DRAWS:
         raise InputError(f"--draws must be 1 to {MAX_DRAWS}, got {draws}")
@@ -80,8 +85,9 @@ def draw_listeners(root: str | os.PathLike, split: str, draws: int, seed: int = 
                              f"{truth.get('listener_id')})")
         cues = [(int(c["frame"]), str(c["type"])) for c in truth["cues"]]
         frames, lag = int(truth["frames"]), int(truth["lag_frames"])
-        out[clip_id] = [FaceMotion(x, head, config.fps) for x, head in synth.redraw_motions(
-            config, index_of[clip_id], listeners[truth["listener_id"]], cues, frames, lag, draws, seed)]
+        who = list(enumerate(listeners.values())) if every_listener else [(-1, listeners[truth["listener_id"]])]
+        out[clip_id] = [FaceMotion(x, head, config.fps) for k, listener in who for x, head in synth.redraw_motions(
+            config, index_of[clip_id], listener, cues, frames, lag, draws, seed + MAX_DRAWS * (k + 1))]
     return out
 
 
