@@ -15,6 +15,7 @@ import json
 import sys
 import time
 
+from realm_sim.atomic import write_json
 from realm_sim.commands._types import between, seed
 from realm_sim.errors import InputError
 
@@ -166,8 +167,8 @@ def speak(args) -> int:
     samples = audio.resample(u.samples, u.sample_rate_hz, synth.SAMPLE_RATE_HZ)
     audio.save_wav(args.out, samples, synth.SAMPLE_RATE_HZ)
     if args.marks:
-        synth.save_json(args.marks, {"marks_s": {k: v / u.sample_rate_hz for k, v in u.marks.items()},
-                                     "word_starts_s": [w / u.sample_rate_hz for w in u.word_starts]})
+        write_json({"marks_s": {k: v / u.sample_rate_hz for k, v in u.marks.items()},
+                    "word_starts_s": [w / u.sample_rate_hz for w in u.word_starts]}, args.marks)
     print(f"wrote {args.out}: {len(samples) / synth.SAMPLE_RATE_HZ:.2f} s, {len(u.marks)} marks, "
           f"{len(u.word_starts)} words")
     return 0

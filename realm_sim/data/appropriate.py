@@ -18,7 +18,7 @@ import json
 import os
 from pathlib import Path
 
-from realm_sim.atomic import output_folder
+from realm_sim.atomic import output_folder, write_json
 from realm_sim.data import synth
 from realm_sim.errors import InputError
 from realm_sim.motion import FaceMotion, load_motion_npz, save_motion_npz
@@ -114,7 +114,7 @@ def write_appropriate(root: str | os.PathLike, split: str, draws: int, seed: int
                     save_motion_npz(tmp / clip_id / draw_name(d, draws), motion)
                 else:
                     save_motion_npz(tmp / Path(draw_name(d, draws)).stem / split / f"{clip_id}.npz", motion)
-        synth.save_json(tmp / INDEX, {**index, "layout": "samples" if as_samples is not None else "appropriate"})
+        write_json({**index, "layout": "samples" if as_samples is not None else "appropriate"}, tmp / INDEX)
     return target
 
 

@@ -101,12 +101,6 @@ class Listener:
     rest_smile: float
 
 
-# --- deterministic files ------------------------------------------------------------------------
-
-def save_json(path: str | Path, obj: dict) -> None:
-    write_json(obj, path)
-
-
 # --- identities ---------------------------------------------------------------------------------
 
 def make_speakers(rng: np.random.Generator) -> list[Speaker]:
@@ -822,7 +816,7 @@ def write_clip(folder: Path, clip: dict, config: SynthConfig) -> None:
     audio.save_wav(folder / "speaker.wav", clip["samples"], config.sample_rate_hz)
     save_motion_npz(folder / "speaker.npz", FaceMotion(*clip["speaker"], config.fps))
     save_motion_npz(folder / "listener.npz", FaceMotion(*clip["listener"], config.fps))
-    save_json(folder / "truth.json", clip["truth"])
+    write_json(clip["truth"], folder / "truth.json")
 
 
 def summarize(truths: dict[str, list[dict]], config: SynthConfig) -> dict:
@@ -925,7 +919,7 @@ def generate_dataset(config: SynthConfig, out_dir: str | Path, overwrite: bool =
             "summary": summarize(truths, config),
         }
         meta["generator"]["duration_s"] = list(config.duration_s)
-        save_json(Path(tmp) / "dataset.json", meta)
+        write_json(meta, Path(tmp) / "dataset.json")
     return meta
 
 
