@@ -78,9 +78,9 @@ def is_close(by_tau: dict, seed: int) -> bool:
     return len(errors) < 2 or errors[1] - errors[0] < CLOSE_FRAMES
 
 
-def verdict(sweep: dict, best: dict) -> str:
-    """One sentence: the best τ per true lag and seed with the onset errors' seed spread, and whether it
-    follows the lag."""
+def verdict(sweep: dict, best: dict, close: list[int]) -> str:
+    """One sentence: the best τ per true lag and seed with the onset errors' seed spread (a close lag scored
+    with one seed says so), and whether it follows the lag."""
     parts, hits, claims = [], 0, 0
     for lag in LAGS:
         taus = best[str(lag)]
@@ -92,6 +92,8 @@ def verdict(sweep: dict, best: dict) -> str:
                       if e is not None]
             if errors:
                 text += f"; onset error at τ {tau}: {np.mean(errors):.2f} ± {np.std(errors):.2f} frames"
+        elif lag in close:
+            text += "; close, and scored with one seed only"
         parts.append(text + ")")
         claims += sum(t is not None for t in taus.values())
         hits += sum(t == lag for t in taus.values())
@@ -131,10 +133,13 @@ def plot(sweep: dict, path) -> None:
 
 
 def main() -> None:
-    args = common.parser(__doc__).parse_args()
+    parser = common.parser(__doc__)
+    parser.add_argument("--seeds", type=int, nargs="+",
+                        help="training seeds: the first for every lag, the others for the close lags (default 0 1)")
+    args = parser.parse_args()
     scale, results = common.setup(args)
     timer = common.Timer()
-    first, more = scale.seeds[0], scale.seeds[1:]
+    first, *more = args.seeds or scale.seeds
     data = {lag: common.benchmark(args.work, scale, lag_frames=lag, evaluation_set=True) for lag in LAGS}
     common.train(jobs(args.work, scale, [first]), args.workers)
     sweep = {str(lag): {str(tau): {"seeds": {str(first): run_cell(args.work, scale, data[lag], lag, tau, first)}}
@@ -159,19 +164,21 @@ def main() -> None:
                              f"{evaluation.cell(m['expression']['l1'], 'l1', 'expression')} / "
                              f"{evaluation.cell(m['pose']['l1'], 'l1', 'pose')} | "
                              + " | ".join(common.reaction_cells(c)) + " |")
-    sentence = verdict(sweep, best)
+    sentence = verdict(sweep, best, close)
     figure = results / "delay_sweep.png"
     plot(sweep, figure)
     paper = ["| τ | L1 (exp / pose) | FD (exp / pose) | rPCC (exp / pose) |", "|---|---|---|---|"]
     paper += [f"| {t} | " + " | ".join(PAPER[t].split(" | ")) + " |" for t in TAUS]
     body = [f"## This project: {SPLIT} split of the speech benchmarks with true lag 4, 8, 12 frames (stage I)", "",
-            f"Decides the best τ (stated before running): {DECIDED_BY}. Seed {first} for every lag; the other "
-            f"seeds for a lag whose best τ leads the runner-up by under {CLOSE_FRAMES:g} frame of onset error "
-            f"(here: {', '.join(map(str, close)) or 'none'}).", "", f"**{sentence}**", "",
+            f"Decides the best τ (stated before running): {DECIDED_BY}. Seed {first} for every lag; "
+            + (f"seed{'s' if len(more) > 1 else ''} {', '.join(map(str, more))} too" if more else
+               "no other seed was run (`--seeds`)")
+            + f" for a lag whose best τ leads the runner-up by under {CLOSE_FRAMES:g} frame of onset error "
+            f"(such close lags here: {', '.join(map(str, close)) or 'none'}).", "", f"**{sentence}**", "",
             *lines, "", common.REACTION_NOTE, "", f"Figure: `{figure.name}` (dashed lines: the true lag).", "",
             "## The paper (ViCo, lag unknown) — for reference, not comparable", "", *paper]
     common.write_results(results, "delay_sweep", "Delay sensitivity: τ against the data's true lag", scale,
-                         timer.seconds, "\n".join(body), {"taus": TAUS, "lags": LAGS, "split": SPLIT,
+                         timer.seconds, "\n".join(body), {"taus": TAUS, "lags": LAGS, "split": SPLIT, "seeds": [first, *more],
                                                           "decided_by": DECIDED_BY, "close_frames": CLOSE_FRAMES,
                                                           "close_lags": close, "sweep": sweep,
                                                           "best_tau": best, "verdict": sentence})

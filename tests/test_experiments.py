@@ -20,9 +20,9 @@ def work(tmp_path_factory):
     return tmp_path_factory.mktemp("experiments")
 
 
-def run_quick(name: str, work: Path) -> tuple[str, dict]:
+def run_quick(name: str, work: Path, *options: str) -> tuple[str, dict]:
     argv, path = sys.argv, list(sys.path)
-    sys.argv = [str(EXPERIMENTS / f"{name}.py"), "--quick", "--work", str(work)]
+    sys.argv = [str(EXPERIMENTS / f"{name}.py"), "--quick", "--work", str(work), *options]
     sys.path.insert(0, str(EXPERIMENTS))
     try:
         runpy.run_path(str(EXPERIMENTS / f"{name}.py"), run_name="__main__")
@@ -73,6 +73,10 @@ def test_delay_sweep(work):
         assert set(lag) == {"0", "4", "8", "12"}
         assert all(finite(v["metrics"]["pose"]["rpcc"]) for v in lag.values())
     assert (work / "quick_results" / "delay_sweep.png").stat().st_size > 0
+    md, data = run_quick("delay_sweep", work, "--seeds", "0")  # the first seed alone: close lags say so
+    assert data["seeds"] == [0] and all(set(c["seeds"]) == {"0"} for lag in data["sweep"].values() for c in lag.values())
+    assert all(f"lag {lag} →" in data["verdict"] for lag in (4, 8, 12)) and "no other seed was run" in md
+    assert ("scored with one seed only" in data["verdict"]) == bool(data["close_lags"])
 
 
 def test_gate_analysis(work):
