@@ -73,6 +73,11 @@ def test_delay_sweep(work):
         assert set(lag) == {"0", "4", "8", "12"}
         assert all(finite(v["metrics"]["pose"]["rpcc"]) for v in lag.values())
     assert (work / "quick_results" / "delay_sweep.png").stat().st_size > 0
+    rows = [r for r in table_rows(md) if r[0] in ("4", "8", "12") and len(r) == 10]  # not the paper's rows
+    assert len(rows) == 12 + 4 * len(data["close_lags"])
+    for r in rows:  # the table's reaction columns are the JSON's
+        cell = data["sweep"][r[0]][r[1]]["seeds"][r[2]]
+        assert (r[-1] == "yes") == cell["reacts"] and (r[-4] == "n/a") == (cell["nod"] is None)
     md, data = run_quick("delay_sweep", work, "--seeds", "0")  # the first seed alone: close lags say so
     assert data["seeds"] == [0] and all(set(c["seeds"]) == {"0"} for lag in data["sweep"].values() for c in lag.values())
     assert all(f"lag {lag} →" in data["verdict"] for lag in (4, 8, 12)) and "no other seed was run" in md
