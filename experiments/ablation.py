@@ -84,8 +84,8 @@ def main() -> None:
                       "|---|---|---|---|" + "---|" * len(common.REACTION_HEADERS)]
     for label, c in [((mark(c["gf"]), mark(c["rm"]), mark(c["sa"])), c) for c in order] + \
             [((name, "✓", "✓"), c) for name, c in switched.items()]:
-        for seed, report in zip(scale.seeds, c["reports"]):
-            cells = common.reaction_cells(report)
+        for seed, summary in zip(scale.seeds, c["reactions"]):
+            cells = common.reaction_cells(summary)
             reaction_lines.append(f"| {' | '.join(label)} | {seed} | " + " | ".join(cells) + " |")
     paper = [([mark(g), mark(r), mark(s)], [f"{v:g}" for v in PAPER_ROWS[(g, r, s)]])
              for (g, r, s) in sorted(PAPER_ROWS, key=lambda k: (sum(k), k[0], k[1]))]

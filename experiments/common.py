@@ -294,26 +294,21 @@ REACTION_NOTE = (f"Reaction columns: the cue-locked `reaction_response` as a sha
                  f"No claim is drawn from a cell whose model does not react.")
 
 
-def reacts(report: dict) -> bool:
-    """Whether the report's nod and brow-raise responses are at least REACTS_AT of the truth's."""
-    rr = report.get("reaction_response") or {}
-    return all((rr.get(k) or {}).get("fraction") is not None and rr[k]["fraction"] >= REACTS_AT
-               for k in ("nod", "brow_raise"))
-
-
-def reaction_cells(report: dict) -> list[str]:
-    """Nod, brow-raise and smile response (% of the truth's) and whether the model reacts."""
-    rr = report.get("reaction_response") or {}
-    shares = [(rr.get(k) or {}).get("fraction") for k in REACTIONS]
-    return [fmt(None if x is None else abs(100 * x) if abs(100 * x) < 0.5 else 100 * x, 0) + ("" if x is None else "%")
-            for x in shares] + \
-        ["yes" if reacts(report) else "**no**"]
-
-
 def reaction_summary(report: dict) -> dict:
-    """The JSON form: each reaction's share of the truth's response and onset lags, and `reacts`."""
+    """The JSON form: each reaction's share of the truth's response and onset lags, and `reacts` (nod and
+    brow-raise responses both at least REACTS_AT of the truth's)."""
     rr = report.get("reaction_response") or {}
-    return {"reacts": reacts(report), **{k: rr.get(k) for k in REACTIONS}}
+    reacts = all((rr.get(k) or {}).get("fraction") is not None and rr[k]["fraction"] >= REACTS_AT
+                 for k in ("nod", "brow_raise"))
+    return {"reacts": reacts, **{k: rr.get(k) for k in REACTIONS}}
+
+
+def reaction_cells(summary: dict) -> list[str]:
+    """A `reaction_summary`'s table cells: nod, brow-raise and smile response (% of the truth's), and whether
+    the model reacts."""
+    shares = [(summary.get(k) or {}).get("fraction") for k in REACTIONS]
+    return [fmt(x, 0) if x is None or not math.isfinite(x) else f"{round(100 * x)}%" for x in shares] + \
+        ["yes" if summary["reacts"] else "**no**"]
 
 
 # --- aggregation and files -----------------------------------------------------------------------

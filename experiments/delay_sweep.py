@@ -163,7 +163,7 @@ def main() -> None:
                              f"{common.fmt(100 * c['reacting_l1'], 3)} | "
                              f"{evaluation.cell(m['expression']['l1'], 'l1', 'expression')} / "
                              f"{evaluation.cell(m['pose']['l1'], 'l1', 'pose')} | "
-                             + " | ".join(common.reaction_cells({"reaction_response": c})) + " |")
+                             + " | ".join(common.reaction_cells(c)) + " |")
     sentence = verdict(sweep, best, close)
     figure = results / "delay_sweep.png"
     plot(sweep, figure)

@@ -69,9 +69,9 @@ def main() -> None:
     for split in SPLITS:
         for m in METHODS:
             r = methods[m][split]
-            for seed, report in zip(r["seeds"], r["reports"]):
+            for seed, summary in zip(r["seeds"], r["reactions"]):
                 reaction_lines.append(f"| {LABELS[m]} | {split} | {seed} | "
-                                      + " | ".join(common.reaction_cells(report)) + " |")
+                                      + " | ".join(common.reaction_cells(summary)) + " |")
     body = ["## This project, speech benchmark (mean ± std over training seeds)", "",
             evaluation.markdown_table(rows, ["method", "split", "seeds"]), "", evaluation.SCALE_NOTE,
             "Deterministic fits (mean listener, NN retrieval, speaker mirror) are run once; std is shown "

@@ -58,8 +58,8 @@ def response(clips, pred: list[FaceMotion]) -> dict:
     """Each reaction's share of the truth's cue-locked response, and whether that counts as reacting."""
     paired = evaluation.PairedSet([c.clip_id for c in clips], pred, [c.listener_motion for c in clips],
                                   truths=[c.truth for c in clips])
-    report = {"reaction_response": evaluation.reaction_response(paired)}
-    return {"cells": common.reaction_cells(report), **common.reaction_summary(report)}
+    summary = common.reaction_summary({"reaction_response": evaluation.reaction_response(paired)})
+    return {"cells": common.reaction_cells(summary), **summary}
 
 
 def draw_oracles(data, draws: int, population_draws: int) -> dict:
