@@ -178,9 +178,10 @@ def main() -> None:
             *lines, "", common.REACTION_NOTE, "", f"Figure: `{figure.name}` (dashed lines: the true lag).", "",
             "## The paper (ViCo, lag unknown) — for reference, not comparable", "", *paper]
     common.write_results(results, "delay_sweep", "Delay sensitivity: τ against the data's true lag", scale,
-                         timer.seconds, "\n".join(body), {"taus": TAUS, "lags": LAGS, "split": SPLIT, "seeds": [first, *more],
-                                                          "decided_by": DECIDED_BY, "close_frames": CLOSE_FRAMES,
-                                                          "close_lags": close, "sweep": sweep,
+                         timer.seconds, "\n".join(body), {"taus": TAUS, "lags": LAGS, "split": SPLIT,
+                                                          "seeds": [first, *more], "decided_by": DECIDED_BY,
+                                                          "close_frames": CLOSE_FRAMES, "close_lags": close,
+                                                          "sweep": sweep,
                                                           "best_tau": best, "verdict": sentence})
 
 

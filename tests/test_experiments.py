@@ -79,7 +79,8 @@ def test_delay_sweep(work):
         cell = data["sweep"][r[0]][r[1]]["seeds"][r[2]]
         assert (r[-1] == "yes") == cell["reacts"] and (r[-4] == "n/a") == (cell["nod"] is None)
     md, data = run_quick("delay_sweep", work, "--seeds", "0")  # the first seed alone: close lags say so
-    assert data["seeds"] == [0] and all(set(c["seeds"]) == {"0"} for lag in data["sweep"].values() for c in lag.values())
+    assert data["seeds"] == [0]
+    assert all(set(c["seeds"]) == {"0"} for lag in data["sweep"].values() for c in lag.values())
     assert all(f"lag {lag} →" in data["verdict"] for lag in (4, 8, 12)) and "no other seed was run" in md
     assert ("scored with one seed only" in data["verdict"]) == bool(data["close_lags"])
 

@@ -43,7 +43,7 @@ def seed(text: str) -> int:
 
 
 def add_face_argument(parser: argparse.ArgumentParser) -> None:
-    """Add --face: the face variant, a key of constants.FACE_SCENES (default skin), checked by apps.demo.face_scene
-    (an InputError, exit 2)."""
+    """Add --face: the face variant, a key of constants.FACE_SCENES (default skin), checked by
+    realm_sim.twin.face_scene (an InputError, exit 2)."""
     names = [f"{name} (default)" if name == DEFAULT_FACE else name for name in FACE_SCENES]
     parser.add_argument("--face", default=DEFAULT_FACE, help="face variant: " + " or ".join(names))

@@ -405,8 +405,7 @@ def docs_block(r: dict, table: str, args) -> tuple[str, str, str]:
         "",
         f"Command: `{command}` (torch {info['torch']}, GL `{info['gl']}`; "
         f"load average {_shown_load(info['load_average_start'])} at the start and "
-        f"{_shown_load(info['load_average_end'])} at "
-        "the end, "
+        f"{_shown_load(info['load_average_end'])} at the end, "
         "from other jobs on the same machine: wall-clock figures are lower bounds of an idle machine's).",
         f"Goals: the demo on 30 s of speech under {DEMO_GOAL_S:.0f} s, video included; streaming at most "
         f"{STREAM_COMPUTE_GOAL_MS:.0f} ms of compute per frame on average; everything else but rendering over "
