@@ -98,6 +98,9 @@ def parser(description: str) -> argparse.ArgumentParser:
                    help="seed of the evaluation benchmarks that are scored (default 1; another draws other clips)")
     p.add_argument("--workers", type=int, default=1,
                    help="models trained at once, each in a process of its own with one torch thread (default 1)")
+    p.add_argument("--seeds", type=int, nargs="+",
+                   help="training seeds of the learnt models (default 0 1; the delay sweep runs the first for every "
+                        "lag and the others for the close lags)")
     return p
 
 
@@ -142,6 +145,11 @@ def save_figure(fig, path: Path) -> None:
 def setup(args) -> tuple[Scale, Path]:
     args.work = args.work.resolve()  # the cache keys name the benchmarks by their absolute paths
     scale = replace(QUICK if args.quick else FULL, eval_seed=args.eval_seed)
+    if args.seeds:
+        if len(set(args.seeds)) != len(args.seeds):
+            print(f"--seeds: each seed once, got {' '.join(map(str, args.seeds))}", file=sys.stderr)
+            raise SystemExit(2)
+        scale = replace(scale, seeds=tuple(args.seeds))
     default = RESULTS_DIR if args.eval_seed == 1 else RESULTS_DIR / f"eval_seed{args.eval_seed}"
     results = args.results or (args.work / "quick_results" if args.quick else default)
     results.mkdir(parents=True, exist_ok=True)

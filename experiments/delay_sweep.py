@@ -133,13 +133,10 @@ def plot(sweep: dict, path) -> None:
 
 
 def main() -> None:
-    parser = common.parser(__doc__)
-    parser.add_argument("--seeds", type=int, nargs="+",
-                        help="training seeds: the first for every lag, the others for the close lags (default 0 1)")
-    args = parser.parse_args()
+    args = common.parser(__doc__).parse_args()
     scale, results = common.setup(args)
     timer = common.Timer()
-    first, *more = args.seeds or scale.seeds
+    first, *more = scale.seeds
     data = {lag: common.benchmark(args.work, scale, lag_frames=lag, evaluation_set=True) for lag in LAGS}
     common.train(jobs(args.work, scale, [first]), args.workers)
     sweep = {str(lag): {str(tau): {"seeds": {str(first): run_cell(args.work, scale, data[lag], lag, tau, first)}}

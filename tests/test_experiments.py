@@ -176,3 +176,17 @@ def test_train_models_fills_the_cache_in_worker_processes(tmp_path):
         assert len(list((tmp_path / "models").glob("realm_*.pt"))) == len(realm_jobs) == 37
     finally:
         sys.argv, sys.path[:] = argv, path
+
+
+def test_seeds_option_sets_the_training_seeds_and_refuses_a_repeated_seed(tmp_path, capsys):
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        import common
+        args = common.parser("x").parse_args(["--quick", "--work", str(tmp_path), "--seeds", "2", "0", "1"])
+        assert common.setup(args)[0].seeds == (2, 0, 1)
+        assert common.setup(common.parser("x").parse_args(["--quick", "--work", str(tmp_path)]))[0].seeds == (0, 1)
+        with pytest.raises(SystemExit) as stop:
+            common.setup(common.parser("x").parse_args(["--quick", "--work", str(tmp_path), "--seeds", "0", "0"]))
+    finally:
+        sys.path.remove(str(EXPERIMENTS))
+    assert stop.value.code == 2 and "--seeds: each seed once" in capsys.readouterr().err
