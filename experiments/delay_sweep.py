@@ -79,8 +79,8 @@ def is_close(by_tau: dict, seed: int) -> bool:
 
 
 def verdict(sweep: dict, best: dict, close: list[int]) -> str:
-    """One sentence: the best τ per true lag and seed with the onset errors' seed spread (a close lag scored
-    with one seed says so), and whether it follows the lag."""
+    """One sentence: the best τ per true lag and seed, the best over the seeds with its onset error's seed spread
+    (a close lag scored with one seed says so), and whether the best τ follows the true lag."""
     parts, hits, claims = [], 0, 0
     for lag in LAGS:
         taus = best[str(lag)]
@@ -91,14 +91,15 @@ def verdict(sweep: dict, best: dict, close: list[int]) -> str:
             errors = [e for e in (sweep[str(lag)][str(tau)]["seeds"][s]["onset_error_frames"] for s in taus)
                       if e is not None]
             if errors:
-                text += f"; onset error at τ {tau}: {np.mean(errors):.2f} ± {np.std(errors):.2f} frames"
+                text += f"; over the seeds τ {tau}, onset error {np.mean(errors):.2f} ± {np.std(errors):.2f} frames"
         elif lag in close:
             text += "; close, and scored with one seed only"
         parts.append(text + ")")
         claims += sum(t is not None for t in taus.values())
         hits += sum(t == lag for t in taus.values())
-    return (f"Best τ by onset error: {'; '.join(parts)}. It equals the true lag in {hits} of the {claims} "
-            f"(lag, seed) pairs whose models react.")
+    follows = "follows" if claims and hits == claims else "does not follow"
+    return (f"Best τ by onset error: {'; '.join(parts)}. The best τ {follows} the true lag: it equals it in {hits} "
+            f"of the {claims} (lag, seed) pairs whose models react.")
 
 
 def best_overall(by_tau: dict, seeds) -> int:

@@ -83,6 +83,7 @@ def test_delay_sweep(work):
     assert all(set(c["seeds"]) == {"0"} for lag in data["sweep"].values() for c in lag.values())
     assert all(f"lag {lag} →" in data["verdict"] for lag in (4, 8, 12)) and "no other seed was run" in md
     assert ("scored with one seed only" in data["verdict"]) == bool(data["close_lags"])
+    assert "the true lag: it equals it in" in data["verdict"]
 
 
 def test_gate_analysis(work):
@@ -190,3 +191,26 @@ def test_seeds_option_sets_the_training_seeds_and_refuses_a_repeated_seed(tmp_pa
     finally:
         sys.path.remove(str(EXPERIMENTS))
     assert stop.value.code == 2 and "--seeds: each seed once" in capsys.readouterr().err
+
+
+def test_delay_verdict_says_whether_the_best_tau_follows_the_lag():
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        import delay_sweep
+    finally:
+        sys.path.remove(str(EXPERIMENTS))
+
+    def sweep(best_of_lag):  # per lag, the τ whose models have the smallest onset error, on both seeds
+        return {str(lag): {str(t): {"seeds": {s: {"reacts": True, "onset_error_frames": 0.5 if t == best else 2.0,
+                                                  "reacting_l1": 1.0} for s in ("0", "1")}}
+                           for t in delay_sweep.TAUS} for lag, best in best_of_lag.items()}
+
+    lagged = {lag: lag for lag in delay_sweep.LAGS}
+    best = {str(lag): {"0": lag, "1": lag} for lag in delay_sweep.LAGS}
+    text = delay_sweep.verdict(sweep(lagged), best, [])
+    assert "The best τ follows the true lag: it equals it in 6 of the 6" in text
+    assert "lag 8 → τ 8 / 8 (seeds 0 / 1; over the seeds τ 8, onset error 0.50 ± 0.00 frames)" in text
+    flat = {lag: 0 for lag in delay_sweep.LAGS}
+    best = {str(lag): {"0": 0, "1": 4 if lag == 4 else 0} for lag in delay_sweep.LAGS}
+    text = delay_sweep.verdict(sweep(flat), best, [])
+    assert "does not follow the true lag: it equals it in 1 of the 6" in text
