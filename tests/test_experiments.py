@@ -205,12 +205,14 @@ def test_delay_verdict_says_whether_the_best_tau_follows_the_lag():
                                                   "reacting_l1": 1.0} for s in ("0", "1")}}
                            for t in delay_sweep.TAUS} for lag, best in best_of_lag.items()}
 
-    lagged = {lag: lag for lag in delay_sweep.LAGS}
-    best = {str(lag): {"0": lag, "1": lag} for lag in delay_sweep.LAGS}
-    text = delay_sweep.verdict(sweep(lagged), best, [])
+    def verdict(best_of_lag):
+        s = sweep(best_of_lag)
+        best = {str(lag): {seed: delay_sweep.best_tau(s[str(lag)], int(seed)) for seed in ("0", "1")}
+                for lag in delay_sweep.LAGS}
+        return delay_sweep.verdict(s, best, [])
+
+    text = verdict({lag: lag for lag in delay_sweep.LAGS})
     assert "The best τ follows the true lag: it equals it in 6 of the 6" in text
     assert "lag 8 → τ 8 / 8 (seeds 0 / 1; over the seeds τ 8, onset error 0.50 ± 0.00 frames)" in text
-    flat = {lag: 0 for lag in delay_sweep.LAGS}
-    best = {str(lag): {"0": 0, "1": 4 if lag == 4 else 0} for lag in delay_sweep.LAGS}
-    text = delay_sweep.verdict(sweep(flat), best, [])
-    assert "does not follow the true lag: it equals it in 1 of the 6" in text
+    text = verdict({4: 4, 8: 0, 12: 0})
+    assert "The best τ does not follow the true lag: it equals it in 2 of the 6" in text
