@@ -86,6 +86,31 @@ def test_delay_sweep(work):
     assert "the true lag: it equals it in" in data["verdict"]
 
 
+
+def test_delay_training_retrains_a_silent_cell_or_says_there_is_none(work, tmp_path):
+    md, data = run_quick("delay_training", work)  # after test_delay_sweep: reads its quick results
+    assert data["epoch_factor"] == 2 and len(data["cells"]) <= 1
+    for cell in data["cells"].values():
+        assert not cell["sweep"]["reacts"] and isinstance(cell["longer"]["reacts"], bool)
+    rows = [r for r in table_rows(md) if r[0].isdigit()]
+    assert [r[2] for r in rows] == ["1", "2"] * len(data["cells"])  # the sweep's stage-I epochs, then twice them
+    assert bool(data["cells"]) != ("nothing to retrain" in md)
+    with pytest.raises(SystemExit) as stop:
+        run_quick("delay_training", work, "--results", str(tmp_path))
+    assert stop.value.code == 2
+
+
+def test_silent_cells_are_those_where_no_seed_reacts():
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        import delay_training
+    finally:
+        sys.path.remove(str(EXPERIMENTS))
+    sweep = {"4": {"8": {"seeds": {"0": {"reacts": False}, "1": {"reacts": False}}},
+                   "4": {"seeds": {"0": {"reacts": True}, "1": {"reacts": False}}}},
+             "8": {"0": {"seeds": {"0": {"reacts": True}, "1": {"reacts": True}}}}}
+    assert delay_training.silent_cells(sweep) == [(4, 8)]
+
 def test_gate_analysis(work):
     md, data = run_quick("gate_analysis", work)
     for seed in data["seeds"].values():
