@@ -142,13 +142,18 @@ def save_figure(fig, path: Path) -> None:
     plt.close(fig)
 
 
+def bad_input(message: str) -> None:
+    """Stop the script on bad input: the one-line message on stderr, exit code 2."""
+    print(message, file=sys.stderr)
+    raise SystemExit(2)
+
+
 def setup(args) -> tuple[Scale, Path]:
     args.work = args.work.resolve()  # the cache keys name the benchmarks by their absolute paths
     scale = replace(QUICK if args.quick else FULL, eval_seed=args.eval_seed)
     if args.seeds:
         if len(set(args.seeds)) != len(args.seeds):
-            print(f"--seeds: each seed once, got {' '.join(map(str, args.seeds))}", file=sys.stderr)
-            raise SystemExit(2)
+            bad_input(f"--seeds: each seed once, got {' '.join(map(str, args.seeds))}")
         scale = replace(scale, seeds=tuple(args.seeds))
     default = RESULTS_DIR if args.eval_seed == 1 else RESULTS_DIR / f"eval_seed{args.eval_seed}"
     results = args.results or (args.work / "quick_results" if args.quick else default)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 
 import common
 import delay_sweep
@@ -36,9 +35,8 @@ def main() -> None:
     timer = common.Timer()
     source = results / "delay_sweep.json"
     if not source.exists():
-        print(f"{source}: not found (run experiments/delay_sweep.py with the same --work and --results first)",
-              file=sys.stderr)
-        raise SystemExit(2)
+        common.bad_input(f"{source}: not found (run experiments/delay_sweep.py with the same --work and --results "
+                         "first)")
     sweep = json.loads(source.read_text())["sweep"]
     cells = silent_cells(sweep)[:1] if args.quick else silent_cells(sweep)
     epochs = scale.realm_train["stage1_epochs"]

@@ -66,16 +66,16 @@ def draw_oracles(data, draws: int, population_draws: int) -> dict:
     """Per split, the conditional mean and per-frame median of fresh draws of each clip's listener (`draws`)
     and of every listener of the benchmark (`population_draws` each), for the clip's cues."""
     out = {}
+    dataset = open_dataset(data)
     for whose, n, every in (("the listener's", draws, False), ("every listener's", population_draws, True)):
-        for statistic, reduce in (("mean", np.mean), ("median", np.median)):
-            out[f"{statistic} of {whose} draws"] = row = {}
-            for split in SPLITS:
-                clips = open_dataset(data).clips(split)
-                sets = appropriate.draw_listeners(data, split, n, seed=DRAW_SEED, every_listener=every)
+        for split in SPLITS:
+            clips = dataset.clips(split)
+            sets = appropriate.draw_listeners(data, split, n, seed=DRAW_SEED, every_listener=every)
+            for statistic, reduce in (("mean", np.mean), ("median", np.median)):
                 pred = [FaceMotion(reduce([m.expression for m in sets[c.clip_id]], axis=0),
                                    reduce([m.pose for m in sets[c.clip_id]], axis=0), c.listener_motion.fps)
                         for c in clips]
-                row[split] = response(clips, pred)
+                out.setdefault(f"{statistic} of {whose} draws", {})[split] = response(clips, pred)
     return out
 
 

@@ -4,6 +4,7 @@ They share one cache folder, so the models trained by one script are reused by t
 Who wins is not asserted: at this scale the numbers mean nothing.
 """
 
+import importlib
 import json
 import math
 import runpy
@@ -32,6 +33,15 @@ def run_quick(name: str, work: Path, *options: str) -> tuple[str, dict]:
     md = (results / f"{name}.md").read_text()
     assert md.startswith("# ") and "Command: `python " in md and "--quick" in md and "Wall time:" in md
     return md, json.loads((results / f"{name}.json").read_text())
+
+
+def experiment(name: str):
+    """The module experiments/<name>.py, imported with experiments/ on the path as the scripts run."""
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(EXPERIMENTS))
 
 
 def finite(x) -> bool:
@@ -86,9 +96,10 @@ def test_delay_sweep(work):
     assert "the true lag: it equals it in" in data["verdict"]
 
 
-
 def test_delay_training_retrains_a_silent_cell_or_says_there_is_none(work, tmp_path):
-    md, data = run_quick("delay_training", work)  # after test_delay_sweep: reads its quick results
+    if not (work / "quick_results" / "delay_sweep.json").exists():  # it reads the sweep's results
+        run_quick("delay_sweep", work)
+    md, data = run_quick("delay_training", work)
     assert data["epoch_factor"] == 2 and len(data["cells"]) <= 1
     for cell in data["cells"].values():
         assert not cell["sweep"]["reacts"] and isinstance(cell["longer"]["reacts"], bool)
@@ -101,15 +112,11 @@ def test_delay_training_retrains_a_silent_cell_or_says_there_is_none(work, tmp_p
 
 
 def test_silent_cells_are_those_where_no_seed_reacts():
-    sys.path.insert(0, str(EXPERIMENTS))
-    try:
-        import delay_training
-    finally:
-        sys.path.remove(str(EXPERIMENTS))
     sweep = {"4": {"8": {"seeds": {"0": {"reacts": False}, "1": {"reacts": False}}},
                    "4": {"seeds": {"0": {"reacts": True}, "1": {"reacts": False}}}},
              "8": {"0": {"seeds": {"0": {"reacts": True}, "1": {"reacts": True}}}}}
-    assert delay_training.silent_cells(sweep) == [(4, 8)]
+    assert experiment("delay_training").silent_cells(sweep) == [(4, 8)]
+
 
 def test_gate_analysis(work):
     md, data = run_quick("gate_analysis", work)
@@ -149,11 +156,7 @@ def test_regressor_ceiling(work):
 def test_default_checkpoint_figures_on_a_small_benchmark(tmp_path):
     """train_default_checkpoint's measurements, from the neutral face: split figures against a baseline, the
     listening metrics, stillness on silence and long speech, the bundled speech and the seeds."""
-    sys.path.insert(0, str(EXPERIMENTS))
-    try:
-        import train_default_checkpoint as script
-    finally:
-        sys.path.remove(str(EXPERIMENTS))
+    script = experiment("train_default_checkpoint")
     from policies.baselines import make_baseline
     from policies.realm import RealmPolicy
     from realm_sim.data import synth
@@ -205,25 +208,17 @@ def test_train_models_fills_the_cache_in_worker_processes(tmp_path):
 
 
 def test_seeds_option_sets_the_training_seeds_and_refuses_a_repeated_seed(tmp_path, capsys):
-    sys.path.insert(0, str(EXPERIMENTS))
-    try:
-        import common
-        args = common.parser("x").parse_args(["--quick", "--work", str(tmp_path), "--seeds", "2", "0", "1"])
-        assert common.setup(args)[0].seeds == (2, 0, 1)
-        assert common.setup(common.parser("x").parse_args(["--quick", "--work", str(tmp_path)]))[0].seeds == (0, 1)
-        with pytest.raises(SystemExit) as stop:
-            common.setup(common.parser("x").parse_args(["--quick", "--work", str(tmp_path), "--seeds", "0", "0"]))
-    finally:
-        sys.path.remove(str(EXPERIMENTS))
+    common = experiment("common")
+    args = common.parser("x").parse_args(["--quick", "--work", str(tmp_path), "--seeds", "2", "0", "1"])
+    assert common.setup(args)[0].seeds == (2, 0, 1)
+    assert common.setup(common.parser("x").parse_args(["--quick", "--work", str(tmp_path)]))[0].seeds == (0, 1)
+    with pytest.raises(SystemExit) as stop:
+        common.setup(common.parser("x").parse_args(["--quick", "--work", str(tmp_path), "--seeds", "0", "0"]))
     assert stop.value.code == 2 and "--seeds: each seed once" in capsys.readouterr().err
 
 
 def test_delay_verdict_says_whether_the_best_tau_follows_the_lag():
-    sys.path.insert(0, str(EXPERIMENTS))
-    try:
-        import delay_sweep
-    finally:
-        sys.path.remove(str(EXPERIMENTS))
+    delay_sweep = experiment("delay_sweep")
 
     def sweep(best_of_lag):  # per lag, the τ whose models have the smallest onset error, on both seeds
         return {str(lag): {str(t): {"seeds": {s: {"reacts": True, "onset_error_frames": 0.5 if t == best else 2.0,
