@@ -69,7 +69,7 @@ QUICK = Scale(
     realm_train={"model": {"width": 32, "speaker_ff": 32, "fusion_ff": 32, "decoder_ff": 32, "decoder_layers": 1,
                            "lstm_hidden": 32, "refine_channels": 16, "refine_ff": 32, "discriminator_channels": 8},
                  "stage1_epochs": 1, "stage2_epochs": 1, "batch_size": 32, "stride_frames": 16},
-    regressor={"epochs": 1, "hidden": 16, "layers": 1, "window_frames": 64, "stride_frames": 32},
+    regressor={"epochs": 1, "hidden": 16, "layers": 1, "window_frames": 64, "stride_frames": 32, "loss": "mse"},
     seeds=(0, 1), render_seconds=1.0, render_size=(64, 48),
     note="CI smoke scale: 6 clips of 4-6 s, 1+1 epochs of a width-32 REALM; numbers mean nothing.")
 
@@ -80,7 +80,7 @@ SPEECH_TRAINING = {k: v for k, v in json.loads((CONFIGS_DIR / "small_speech.json
 FULL = Scale(
     name="speech", clips=64, eval_clips=80, duration_s=(20.0, 40.0),
     realm_train=SPEECH_TRAINING,
-    regressor={"epochs": 8, "hidden": 64, "window_frames": 128, "stride_frames": 32},
+    regressor={"epochs": 160, "hidden": 128, "window_frames": 128, "stride_frames": 32, "loss": "mse"},
     seeds=(0, 1), render_seconds=15.0, render_size=(96, 72),
     note="the speech benchmark: each model trains on the train split of 64 clips of 20-40 s (seed 0) and is "
          "scored, every clip from the neutral face, on the test and ood splits of 80 clips never trained on "
@@ -270,16 +270,21 @@ def baseline_checkpoint(work: Path, data: Path, scale: Scale, name: str, seed: i
 
     config = scale.regressor if name == "sequence_regressor" else {}
     path = work / "models" / f"{name}_{_key(str(data), config, seed)}.pt"
+    return cached_fit(path, f"{name} seed {seed}", lambda: make_baseline(name, **config).fit(open_dataset(data), seed))
+
+
+def cached_fit(path: Path, label: str, fit) -> Path:
+    """`path`, after saving `fit()`'s baseline there unless it is already cached; counted as trained or reused."""
     if not path.exists():
         start = time.perf_counter()
-        policy = make_baseline(name, **config).fit(open_dataset(data), seed=seed)
+        policy = fit()
         path.parent.mkdir(parents=True, exist_ok=True)
         policy.save(path)
-        print(f"  fitted {name} seed {seed} in {time.perf_counter() - start:.0f} s", file=sys.stderr)
-        TRAINED.append((f"{name} seed {seed}", time.perf_counter() - start))
+        print(f"  fitted {label} in {time.perf_counter() - start:.0f} s", file=sys.stderr)
+        TRAINED.append((label, time.perf_counter() - start))
         TRAINED_PATHS.add(path)
     elif path not in TRAINED_PATHS:
-        REUSED.append(f"{name} seed {seed}")
+        REUSED.append(label)
     return path
 
 

@@ -6,10 +6,10 @@ benchmark, every clip from the neutral face:
   (`appropriate.draw_listeners`), of each clip's own listener (100 draws) and of every listener of the
   benchmark (8 draws each): what an MSE and an L1 regressor could reach if they knew the cues, with and
   without knowing the listener;
-- the GRU regressor trained with L1 and with MSE, on the audio alone and on the audio plus the true cue
-  onsets as input channels (a perfect cue detector: per cue type, a trace that jumps to 1 at the cue and
-  decays with CUE_DECAY_FRAMES), with EPOCH_FACTOR times the main table's epochs so that too short a
-  training is not the limit.
+- the GRU regressor at the main table's settings (as long a training as a REALM model's), with L1 and with
+  MSE, on the audio alone and on the audio plus the true cue onsets as input channels (a perfect cue
+  detector: per cue type, a trace that jumps to 1 at the cue and decays with CUE_DECAY_FRAMES), scored on
+  test and ood and on its own training clips.
 """
 
 from __future__ import annotations
@@ -25,9 +25,9 @@ from realm_sim.data.datasets import open_dataset
 from realm_sim.motion import FaceMotion
 
 SPLITS = ("test", "ood")
+FITTED = "train"  # the regressors are also scored on the clips they were trained on
 CUE_TYPES = tuple(sorted({t for types in synth.CUES_OF_REACTION.values() for t in types}))
 CUE_DECAY_FRAMES = 6.0
-EPOCH_FACTOR = 4
 DRAW_SEED = 5  # not the appropriate set's seed (0) nor the listener samples' (1)
 
 
@@ -79,25 +79,26 @@ def draw_oracles(data, draws: int, population_draws: int) -> dict:
     return out
 
 
-def regressors(train, data, scale) -> dict:
-    """Per (loss, input) GRU regressor, trained here: its reaction response per split, from the neutral face."""
-    from policies.baselines import make_baseline
+def regressors(work, train, data, scale) -> dict:
+    """Per (loss, input) GRU regressor at the main table's settings, seed 0 (cached; MSE on the audio is the
+    main table's own model): its reaction response per split from the neutral face, and on its training clips."""
+    from policies.baselines import SequenceRegressor, make_baseline
 
-    config = {**scale.regressor, "epochs": EPOCH_FACTOR * scale.regressor["epochs"]}
     out = {}
     for loss in ("l1", "mse"):
         for cues in (False, True):
             name = f"GRU regressor, {loss.upper()}, audio" + (" + true cues" if cues else "")
-            timer = common.Timer()
-            policy = make_baseline("sequence_regressor", **config, loss=loss).fit(CueDataset(train, cues), seed=0)
-            common.TRAINED.append((name, timer.seconds))
-            evaluation_set = CueDataset(data, cues)
+            config = {**scale.regressor, "loss": loss}
+            key = common._key(str(train), config, 0, *(("true cues",) if cues else ()))
+            path = common.cached_fit(work / "models" / f"sequence_regressor_{key}.pt", name, lambda: make_baseline(
+                "sequence_regressor", **config).fit(CueDataset(train, cues), seed=0))
+            policy = SequenceRegressor.load(path)
             out[name] = {}
-            for split in SPLITS:
-                clips = evaluation_set.clips(split)
+            for split, root in [(s, data) for s in SPLITS] + [(FITTED, train)]:
+                clips = CueDataset(root, cues).clips(split)
                 pred = [policy.generate(c.speaker_features, c.listener_motion.fps) for c in clips]
                 out[name][split] = response(clips, pred)
-            print(f"  {name}: " + ", ".join(f"{s} {out[name][s]['cells']}" for s in SPLITS), flush=True)
+            print(f"  {name}: " + ", ".join(f"{s} {r['cells']}" for s, r in out[name].items()), flush=True)
     return out
 
 
@@ -105,19 +106,19 @@ def main() -> None:
     run = common.start(__doc__)
     scale, train, data = run.scale, run.train, run.data
     draws, population_draws = (4, 1) if run.args.quick else (100, 8)
-    rows = {**draw_oracles(data, draws, population_draws), **regressors(train, data, scale)}
+    rows = {**draw_oracles(data, draws, population_draws), **regressors(run.args.work, train, data, scale)}
     lines = ["| predictor | split | " + " | ".join(common.REACTION_HEADERS) + " |",
              "|---|---|" + "---|" * len(common.REACTION_HEADERS)]
     lines += [f"| {name} | {split} | " + " | ".join(row[split]["cells"]) + " |"
-              for name, row in rows.items() for split in SPLITS]
+              for name, row in rows.items() for split in row]
     body = [f"## Cue-locked response of deterministic predictors ({draws} draws of the clip's listener, "
-            f"{population_draws} of each listener of the benchmark; GRU: "
-            f"{EPOCH_FACTOR}× the main table's epochs, seed 0)", "", *lines, "", common.REACTION_NOTE]
+            f"{population_draws} of each listener of the benchmark; GRU: the main table's settings, seed 0, "
+            f"also scored on its {FITTED} split)", "", *lines, "", common.REACTION_NOTE]
     common.write_results(run.results, "regressor_ceiling", "Can a deterministic regressor react?", scale,
                          run.timer.seconds, "\n".join(body),
                          {"train_data": str(train), "data": str(data), "draws": draws,
                           "population_draws": population_draws, "cue_types": CUE_TYPES,
-                          "cue_decay_frames": CUE_DECAY_FRAMES, "epoch_factor": EPOCH_FACTOR,
+                          "cue_decay_frames": CUE_DECAY_FRAMES, "regressor": scale.regressor,
                           "rows": {n: {s: {k: v for k, v in r.items() if k != "cells"} for s, r in row.items()}
                                    for n, row in rows.items()}})
 

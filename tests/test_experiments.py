@@ -148,9 +148,13 @@ def test_twin_plausibility(work):
 
 def test_regressor_ceiling(work):
     md, data = run_quick("regressor_ceiling", work)
-    assert len(data["rows"]) == 8 and all(set(row) == {"test", "ood"} for row in data["rows"].values())
-    assert "GRU regressor, MSE, audio + true cues | ood" in md and "median of the listener's draws | test" in md
-    assert isinstance(data["rows"]["mean of the listener's draws"]["test"]["reacts"], bool)
+    rows = data["rows"]
+    gru = [name for name in rows if name.startswith("GRU")]
+    assert len(rows) == 8 and len(gru) == 4
+    assert all(set(rows[name]) == ({"test", "ood", "train"} if name in gru else {"test", "ood"}) for name in rows)
+    assert "GRU regressor, MSE, audio + true cues | train" in md and "median of the listener's draws | test" in md
+    assert isinstance(rows["mean of the listener's draws"]["test"]["reacts"], bool)
+    assert data["regressor"]["loss"] == "mse"
 
 
 def test_default_checkpoint_figures_on_a_small_benchmark(tmp_path):
