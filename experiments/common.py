@@ -161,8 +161,14 @@ def setup(args) -> tuple[Scale, Path]:
     return scale, results
 
 
-def _key(*parts) -> str:
+def cache_key(*parts) -> str:
+    """A short hash naming a cached model or prediction by what made it."""
     return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def model_path(work: Path, name: str, *parts) -> Path:
+    """Where the cache keeps the model `name` made from `parts` (data path, config, seed, ...)."""
+    return work / "models" / f"{name}_{cache_key(*parts)}.pt"
 
 
 @contextlib.contextmanager
@@ -203,7 +209,7 @@ def realm_checkpoint(work: Path, data: Path, scale: Scale, seed: int, **model) -
     train = json.loads(json.dumps(scale.realm_train))
     train["model"] = {**train.get("model", {}), **model}
     train["seed"] = seed
-    path = work / "models" / f"realm_{_key(str(data), train)}.pt"
+    path = model_path(work, "realm", str(data), train)
     if not path.exists():
         start = time.perf_counter()
         policy = RealmPolicy()
@@ -269,7 +275,7 @@ def baseline_checkpoint(work: Path, data: Path, scale: Scale, name: str, seed: i
     from realm_sim.data.datasets import open_dataset
 
     config = scale.regressor if name == "sequence_regressor" else {}
-    path = work / "models" / f"{name}_{_key(str(data), config, seed)}.pt"
+    path = model_path(work, name, str(data), config, seed)
     return cached_fit(path, f"{name} seed {seed}", lambda: make_baseline(name, **config).fit(open_dataset(data), seed))
 
 
@@ -290,7 +296,7 @@ def cached_fit(path: Path, label: str, fit) -> Path:
 
 def predictions(work: Path, data: Path, split: str, checkpoint: Path, seed: int = 0) -> Path:
     """`realm-sim generate --data --split --checkpoint --from-neutral` (the batch path every policy uses), cached."""
-    out = work / "pred" / f"{checkpoint.stem}_{_key(str(data), seed, 'neutral')}"
+    out = work / "pred" / f"{checkpoint.stem}_{cache_key(str(data), seed, 'neutral')}"
     if not (out / split).is_dir():
         _cli(["generate", "--data", str(data), "--split", split, "--checkpoint", str(checkpoint),
               "--out", str(out), "--seed", str(seed), "--from-neutral", "--overwrite"])

@@ -30,7 +30,7 @@ def appropriate_set(data, split: str) -> None:
 
 def listener_samples(work, data, split: str) -> list:
     """SAMPLES draws of the benchmark's listener with seed 1 (the appropriate set is seed 0), as sample folders."""
-    out = work / "pred" / f"listener_draws_{common._key(str(data), split, SAMPLES)}"
+    out = work / "pred" / f"listener_draws_{common.cache_key(str(data), split, SAMPLES)}"
     if not (out / appropriate.INDEX).is_file():
         common._cli(["dataset", "appropriate", "--data", str(data), "--split", split, "--draws", str(SAMPLES),
                      "--seed", "1", "--as-samples", str(out), "--overwrite"])

@@ -89,13 +89,14 @@ def regressors(work, train, data, scale) -> dict:
         for cues in (False, True):
             name = f"GRU regressor, {loss.upper()}, audio" + (" + true cues" if cues else "")
             config = {**scale.regressor, "loss": loss}
-            key = common._key(str(train), config, 0, *(("true cues",) if cues else ()))
-            path = common.cached_fit(work / "models" / f"sequence_regressor_{key}.pt", name, lambda: make_baseline(
-                "sequence_regressor", **config).fit(CueDataset(train, cues), seed=0))
+            path = common.model_path(work, "sequence_regressor", str(train), config, 0, *(("true cues",) * cues))
+            train_set, evaluation_set = CueDataset(train, cues), CueDataset(data, cues)
+            path = common.cached_fit(path, name, lambda: make_baseline("sequence_regressor", **config).fit(
+                train_set, seed=0))
             policy = SequenceRegressor.load(path)
             out[name] = {}
-            for split, root in [(s, data) for s in SPLITS] + [(FITTED, train)]:
-                clips = CueDataset(root, cues).clips(split)
+            for split, dataset in [(s, evaluation_set) for s in SPLITS] + [(FITTED, train_set)]:
+                clips = dataset.clips(split)
                 pred = [policy.generate(c.speaker_features, c.listener_motion.fps) for c in clips]
                 out[name][split] = response(clips, pred)
             print(f"  {name}: " + ", ".join(f"{s} {r['cells']}" for s, r in out[name].items()), flush=True)
