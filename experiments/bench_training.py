@@ -49,9 +49,10 @@ def epoch_s(data: Path, threads: int) -> float:
 
 
 def step_flops(t: Trainer) -> float:
-    """FLOPs of one stage-I optimisation step on a full batch: 3 x the forward's (backward = 2 forwards)."""
+    """FLOPs of one stage-I optimisation step on a full batch: 3 x the forward's (backward = 2 forwards); the
+    count depends on the shapes only, so the batch goes in unnormalised."""
     audio, motion, _, _ = t.train_data[: t.config.batch_size]
-    audio, history, _, _, _ = t._batch_inputs(audio, motion, train=True)
+    history = motion[:, : t.cfg.window]
     macs = sum(forward_macs(t.model.coarse, lambda: t.model.coarse(audio, history)).values())
     return 3 * 2 * macs
 
